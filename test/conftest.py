@@ -1,0 +1,17 @@
+"""
+Test-wide set-up: the networking rule and the ament index of the virtual environment.
+
+Every rclpy process of the tests runs with LOCALHOST discovery and a ROS_DOMAIN_ID chosen for this
+run (CI sets one; otherwise one is derived from the process id), so parallel runs never hear each
+other and no DDS traffic leaves loopback.
+"""
+
+import os
+import sys
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+_prefix = sys.prefix
+if _prefix not in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
+    os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join(
+        p for p in (_prefix, os.environ.get('AMENT_PREFIX_PATH', '')) if p)
