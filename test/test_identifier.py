@@ -88,6 +88,17 @@ def test_converges_to_planted_damping(b_true, b_init):
     assert late < 0.05 * early
 
 
+def test_converges_with_measurement_noise():
+    """Seeded 10 um Gaussian laser noise: mean b_hat over the last 20 cycles within 2 % of 70."""
+    rng = np.random.default_rng(7)
+    cfg = IdentifierConfig(b_init=150.0)
+    samples = [(x + rng.normal(0.0, 1e-5), on) for x, on in planted_plant(70.0, cfg, 40)]
+    outs = run(DampingIdentifier(cfg), samples)
+    tail = [o.b_hat for o in outs[-20 * 2 * N_HALF:]]
+    assert abs(np.mean(tail) - 70.0) <= 0.02 * 70.0
+    assert max(abs(b - 70.0) for b in tail) <= 0.05 * 70.0
+
+
 @pytest.mark.parametrize('b_init', [40.0, 150.0])
 def test_converges_with_delay_and_closing_force(b_init):
     """With tau_n = 2 Ts and a closing force, both strokes fit and b_hat -> 70 within 2 %."""
