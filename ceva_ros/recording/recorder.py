@@ -212,7 +212,7 @@ class Recorder:
 
     @property
     def node(self):
-        """Return the recorder's node (None before ``start()``)."""
+        """Return the recorder's ROS node, or None before it starts."""
         return self._node
 
     def wait_for_topics(self, names, timeout=10.0, matched=True):
