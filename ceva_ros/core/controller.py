@@ -1,0 +1,495 @@
+"""
+Valve timing controller: timing compensation factor ``K`` (eqs 13-15, Table 2).
+
+The servo command is the ECU's desired command ``v`` (eq 13) advanced by the compensation
+(eq 14, ``delta(t) = v(t + K Ts) - v(t - tau_on + K Ts)``): the rising edge of each desired pulse
+is advanced by ``a_open`` samples and its falling edge by ``a_close`` samples; the command is
+``max_voltage_v`` (12 V) inside the advanced pulse and 0 V outside. In the paper's modes
+``a_open = a_close = K``, so the command at ``k`` is ``v(k + K)``.
+
+Inputs, each sample (the caller applies the one-sample wire delays):
+
+* the ECU preview (:class:`ceva_ros.core.ecu.EcuOutput`): ``v`` at ``preview_sample`` plus the
+  schedule of that cycle. The controller detects the desired edges in the preview stream and
+  schedules the advanced edges; an advanced edge that would fall before the current sample is
+  applied at the current sample and flagged ``late`` (never with a valid lead). A pulse whose
+  advanced falling edge would not come after its advanced rising edge is kept one sample long.
+* the open / close detector outputs (:class:`ceva_ros.core.sensors.DetectorOutput`): a new
+  measurement is one whose ``count`` increased. Each measurement is paired with the most recent
+  pulse whose advanced edge of that kind has been issued, giving eq (15)
+  ``E_timing = Delta t_desired - Delta t_measured`` (``Delta t_desired`` = desired event - desired
+  command edge from the ECU, ``Delta t_measured = elapsed_s - elapsed_bias_s``) and the event
+  error ``actual event - desired event`` with ``actual event = issued (advanced) command edge +
+  round(Delta t_measured / Ts)``; positive = late. Note ``event error = -E_timing - advance``.
+  The reference times (ECU) and ``Delta t_measured`` must be in the same frame: either calibrate
+  the references as the detectors' elapsed times of the 40 degC open-loop valve, or set
+  ``elapsed_bias_s`` to the detection chain's latency beyond the command path's.
+* ``b_hat``, the identified damping of eq (10) (nan = not available).
+
+When K changes (deterministic): once per pulse, at the controller sample at which the rising edge
+of the next desired pulse enters the preview (``cycle_updated`` is True on that sample). The
+update uses the measurements received since the previous update; the new advances are latched for
+both edges of that pulse, so a pulse is never distorted by a change of K. With the ECU lead ``L``
+and a one-sample wire, this is ``L - 1`` samples before the desired opening command.
+
+Modes (``mode``):
+
+* ``open-loop``: ``K = 0``.
+* ``paper-identified``: ``K`` from ``b_hat`` with the table ``b_table`` (Table 2, default
+  ``[40, 60, 80, 100]`` N s/m = desired value, K=1, K=2, limit).
+* ``paper-sensorless``: ``K`` from the lateness ``-E_timing = Delta t_measured - Delta t_desired``
+  with ``e_table_s`` (Table 2, default ``[0, 1, 3, 5]`` ms). Opening and closing latenesses of
+  the measurements received since the last update are combined by ``sensorless_combine``:
+  ``mean`` (default; minimises the summed error of a single shared K), ``max``, ``open`` or
+  ``close``; no new measurement = K unchanged. Because ``Delta t_measured`` is measured from the
+  actual (advanced) command edge it does not depend on K, so the mapping has no feedback loop and
+  settles in one update.
+* ``improved`` (beyond the paper, same cheap detectors): separate opening and closing advances in
+  whole samples, each from an integrator ``s`` on the event error ``e`` (samples):
+  ``s += improved_gain * (e + a_pulse - a_now)`` where ``a_pulse`` is the advance that was
+  applied to the measured pulse and ``a_now = q(s)`` the integrator's current advance (so a stale
+  measurement, or one taken while the rpm limit held the advance at 0, is not integrated twice);
+  ``advance = q(s)`` with ``q(x) = floor(x + 0.5)``. Anti-windup: ``s`` is clamped to
+  ``[-improved_max_retard_s, improved_max_advance_s] / Ts``; an update that hits the clamp
+  sets ``saturated`` (the desired event is out of reach). With gain 1 and a shift-invariant
+  valve it is dead-beat (one update); with the default gain 0.5 it converges to the exact
+  advance in a few cycles. A negative advance (retard) serves a valve faster than the reference.
+
+Table mapping rule (:func:`map_table`), both paper modes: a table ``[t_0, t_1, ..., t_n]``
+(strictly increasing; ``t_0`` is the "desired value" row, ``t_n`` the "limit" row) maps ``x`` to
+the number of thresholds ``t_1..t_n`` that ``x`` has reached (``x >= t_i``): exactly ``K = i`` at
+``x = t_i``, ``K = i - 1`` just below it, ``K = 0`` at and below the desired value, ``K = n`` at
+and above the limit. Hysteresis ``h`` (``b_hysteresis`` / ``e_hysteresis_s``): K rises as soon as a
+threshold is reached, but falls from ``K`` only when ``x < t_K - h`` (to the highest level whose
+lowered threshold ``t_i - h`` is still reached). The comparison tolerance is 1e-9 in the table's
+unit (absorbs float rounding of differences of sample times, e.g. 9 ms - 6 ms). The result is
+capped by ``k_max`` and by ``(K Ts)max = kts_max_s`` (``K <= floor(kts_max_s / Ts)``); a capped
+result sets ``saturated``. A new K is taken only after the mapping has asked for it at
+``confirm_cycles`` consecutive updates (default 2: a one-cycle outlier or a measurement that
+jitters by one sample between two levels never changes K; 1 = immediately).
+
+RPM limit: at an update where the previewed cycle's rpm exceeds ``rpm_limit`` (default 1000), all
+advances are 0 (K = 0), ``rpm_limited`` is set and ``reason`` says so; the improved integrators
+and the pending K are frozen meanwhile.
+"""
+
+from dataclasses import asdict, dataclass, field
+import math
+from typing import List, Optional, Sequence, Tuple
+
+from ceva_ros.core.ecu import EcuOutput
+from ceva_ros.core.paramspec import ParamSpec, spec_table, validate
+from ceva_ros.core.sensors import DetectorOutput
+
+MODES = ('open-loop', 'paper-identified', 'paper-sensorless', 'improved')
+TABLE_TOLERANCE = 1e-9
+
+CONTROLLER_SPECS = spec_table([
+    ParamSpec('mode', 'paper-sensorless', '1', 'controller mode', choices=MODES),
+    ParamSpec('max_voltage_v', 12.0, 'V', 'servo command voltage when on (section 4.2)',
+              low=0.0, low_exclusive=True),
+    ParamSpec('sample_time_s', 1e-3, 's', 'sample time Ts (Table 1)',
+              low=0.0, low_exclusive=True, read_only=True),
+    ParamSpec('lead_samples', 16, '1', 'ECU preview L (must exceed every advance in samples)',
+              low=1.0),
+    ParamSpec('k_max', 3, '1', 'largest timing compensation factor K (eq 14)', low=0.0),
+    ParamSpec('kts_max_s', 3e-3, 's', 'largest advance (K Ts)max of the paper modes (eq 14)',
+              low=0.0),
+    ParamSpec('b_table', [40.0, 60.0, 80.0, 100.0], 'N s/m',
+              'Table 2 b_hat column: desired value, K=1, K=2, ..., limit', low=0.0),
+    ParamSpec('e_table_s', [0.0, 1e-3, 3e-3, 5e-3], 's',
+              'Table 2 E_timing column (lateness -E_timing): desired value, K=1, ..., limit',
+              low=0.0),
+    ParamSpec('b_hysteresis', 2.0, 'N s/m', 'hysteresis of the b_hat mapping', low=0.0),
+    ParamSpec('e_hysteresis_s', 0.5e-3, 's', 'hysteresis of the E_timing mapping', low=0.0),
+    ParamSpec('confirm_cycles', 2, '1',
+              'consecutive updates a new K must be asked for before it is taken', low=1.0),
+    ParamSpec('sensorless_combine', 'mean', '1',
+              'how paper-sensorless combines opening and closing lateness',
+              choices=('mean', 'max', 'open', 'close')),
+    ParamSpec('improved_max_advance_s', 12e-3, 's', 'largest advance of the improved mode',
+              low=0.0),
+    ParamSpec('improved_max_retard_s', 12e-3, 's', 'largest retard of the improved mode',
+              low=0.0),
+    ParamSpec('improved_gain', 0.5, '1', 'integral gain of the improved mode (per cycle)',
+              low=0.0, high=1.0, low_exclusive=True),
+    ParamSpec('rpm_limit', 1000.0, 'rpm', 'above this engine speed K is held at 0 (sec 3.2)',
+              low=0.0, low_exclusive=True),
+    ParamSpec('elapsed_bias_s', 0.0, 's',
+              'known latency of the detection chain, subtracted from each elapsed time'),
+])
+
+
+def round_half_up(x: float) -> int:
+    """Return ``floor(x + 0.5)`` (halves round up, unlike Python's banker's ``round``)."""
+    return int(math.floor(x + 0.5))
+
+
+def table_level(x: float, table: Sequence[float], tol: float = TABLE_TOLERANCE) -> int:
+    """Return the number of thresholds ``table[1:]`` reached by ``x`` (``x >= t_i - tol``)."""
+    return sum(1 for t in table[1:] if x >= t - tol)
+
+
+def map_table(x: float, table: Sequence[float], k_prev: int = 0, hysteresis: float = 0.0,
+              tol: float = TABLE_TOLERANCE) -> int:
+    """
+    Map a measured value to the compensation factor K of Table 2, with hysteresis.
+
+    Rising: ``K = #{i >= 1: x >= t_i}`` as soon as that exceeds ``k_prev``. Falling: from
+    ``k_prev`` only when ``x < t_k_prev - hysteresis``, to ``#{i >= 1: x >= t_i - hysteresis}``.
+    """
+    up = table_level(x, table, tol)
+    if up >= k_prev:
+        return up
+    return min(k_prev, sum(1 for t in table[1:] if x >= t - hysteresis - tol))
+
+
+def _check_table(name: str, table: Sequence[float], hysteresis_name: str,
+                 hysteresis: float) -> None:
+    if len(table) < 2:
+        raise ValueError(f'parameter {name}={list(table)!r}: needs at least 2 entries')
+    gaps = [b - a for a, b in zip(table, table[1:])]
+    if min(gaps) <= 0.0:
+        raise ValueError(f'parameter {name}={list(table)!r} must be strictly increasing')
+    if not hysteresis < min(gaps):
+        raise ValueError(
+            f'parameter {hysteresis_name}={hysteresis!r} must be < the smallest step of '
+            f'{name} ({min(gaps):g})')
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Configuration of the valve timing controller (eqs 13-15, Table 2); see the specs."""
+
+    mode: str = 'paper-sensorless'
+    max_voltage_v: float = 12.0
+    sample_time_s: float = 1e-3
+    lead_samples: int = 16
+    k_max: int = 3
+    kts_max_s: float = 3e-3
+    b_table: Tuple[float, ...] = (40.0, 60.0, 80.0, 100.0)
+    e_table_s: Tuple[float, ...] = (0.0, 1e-3, 3e-3, 5e-3)
+    b_hysteresis: float = 2.0
+    e_hysteresis_s: float = 0.5e-3
+    confirm_cycles: int = 2
+    sensorless_combine: str = 'mean'
+    improved_max_advance_s: float = 12e-3
+    improved_max_retard_s: float = 12e-3
+    improved_gain: float = 0.5
+    rpm_limit: float = 1000.0
+    elapsed_bias_s: float = 0.0
+
+    def __post_init__(self):
+        """Validate every field with its ParamSpec, then tables and the lead."""
+        for name, value in validate(CONTROLLER_SPECS, asdict(self)).items():
+            object.__setattr__(self, name, tuple(value) if isinstance(value, list) else value)
+        _check_table('b_table', self.b_table, 'b_hysteresis', self.b_hysteresis)
+        _check_table('e_table_s', self.e_table_s, 'e_hysteresis_s', self.e_hysteresis_s)
+        if not self.lead_samples > self.k_cap:
+            raise ValueError(
+                f'parameter lead_samples={self.lead_samples!r} too small: must be > '
+                f"the paper modes' largest K = {self.k_cap}")
+        if not self.lead_samples > self.improved_max_advance_samples:
+            raise ValueError(
+                f'parameter lead_samples={self.lead_samples!r} too small: must be > '
+                f'improved_max_advance_s / sample_time_s = {self.improved_max_advance_samples}')
+
+    @property
+    def k_cap(self) -> int:
+        """Largest K of the paper modes: ``min(k_max, floor((K Ts)max / Ts))``."""
+        return min(self.k_max, int(math.floor(self.kts_max_s / self.sample_time_s + 1e-9)))
+
+    @property
+    def improved_max_advance_samples(self) -> int:
+        """Largest advance of the improved mode in samples."""
+        return int(math.floor(self.improved_max_advance_s / self.sample_time_s + 1e-9))
+
+    @property
+    def improved_max_retard_samples(self) -> int:
+        """Largest retard of the improved mode in samples."""
+        return int(math.floor(self.improved_max_retard_s / self.sample_time_s + 1e-9))
+
+    @classmethod
+    def from_dict(cls, values: dict) -> 'ControllerConfig':
+        """Build from a mapping (unknown names raise ValueError)."""
+        validate(CONTROLLER_SPECS, dict(values))
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class ControllerOutput:
+    """
+    One sample of the controller.
+
+    ``command_v`` the servo command (0 or ``max_voltage_v``), ``command_on`` its state, ``k`` the
+    compensation factor K (eq 14; improved mode: ``q((k_open + k_close) / 2)``), ``k_open`` /
+    ``k_close`` the latched advances in samples (negative = retard), ``advance_open_s`` /
+    ``advance_close_s`` the same in seconds, ``e_timing_open_s`` / ``e_timing_close_s`` the last
+    ``E_timing`` of eq (15) (nan before the first measurement), ``event_error_open_s`` /
+    ``event_error_close_s`` the last actual - desired event time (positive = late),
+    ``cycle_updated`` True on the sample at which K / the advances were updated, ``rpm_limited``
+    the rpm limit holds K = 0, ``saturated`` the wanted K / advance is beyond its bound,
+    ``late`` an advanced edge could not be issued in time (preview too short), ``reason`` a short
+    text for the flags ('' when none).
+    """
+
+    command_v: float
+    command_on: bool
+    k: int
+    k_open: int
+    k_close: int
+    advance_open_s: float
+    advance_close_s: float
+    e_timing_open_s: float
+    e_timing_close_s: float
+    event_error_open_s: float
+    event_error_close_s: float
+    cycle_updated: bool
+    rpm_limited: bool
+    saturated: bool
+    late: bool
+    reason: str
+
+
+@dataclass
+class PulseRecord:
+    """One desired pulse and its advanced (issued) version, all in sample indices."""
+
+    desired_on: int
+    desired_open_event: int
+    desired_close_event: int
+    dt_desired_open_s: float
+    dt_desired_close_s: float
+    adv_open: int
+    adv_close: int
+    on_sample: int
+    desired_off: Optional[int] = None
+    off_sample: Optional[int] = None
+    open_measured: bool = False
+    close_measured: bool = False
+
+
+@dataclass
+class ControllerState:
+    """Snapshot-able controller state."""
+
+    k: int = 0
+    k_open: int = 0
+    k_close: int = 0
+    pending_k: Optional[int] = None
+    pending_count: int = 0
+    s_open: float = 0.0
+    s_close: float = 0.0
+    last_preview_sample: Optional[int] = None
+    last_preview_on: bool = False
+    pulses: List[PulseRecord] = field(default_factory=list)
+    open_count: int = 0
+    close_count: int = 0
+    e_timing_open_s: float = math.nan
+    e_timing_close_s: float = math.nan
+    event_error_open_s: float = math.nan
+    event_error_close_s: float = math.nan
+    fresh_open: Optional[Tuple[float, int, int]] = None
+    fresh_close: Optional[Tuple[float, int, int]] = None
+    rpm_limited: bool = False
+    saturated: bool = False
+    late: bool = False
+
+
+class TimingController:
+    """
+    Valve timing controller of Figure 11 (eqs 13-15, Table 2); see the module docstring.
+
+    ``update(time, period, ecu, detector_open, detector_close, b_hat)`` returns a
+    :class:`ControllerOutput` for sample ``k = round(time / period)``; ``period`` must equal
+    ``sample_time_s``. ``ecu`` and the detector outputs may be None (nothing received yet).
+    """
+
+    def __init__(self, config: Optional[ControllerConfig] = None):
+        """Build the controller with K = 0 and the command off."""
+        self.config = config if config is not None else ControllerConfig()
+        self.state = ControllerState()
+
+    # -- measurements -------------------------------------------------------------------------
+    def _measure(self, k: int, out: DetectorOutput, kind: str) -> None:
+        st = self.state
+        cfg = self.config
+        ts = cfg.sample_time_s
+        count_attr = 'open_count' if kind == 'open' else 'close_count'
+        if out is None or out.count <= getattr(st, count_attr):
+            return
+        setattr(st, count_attr, out.count)
+        if not math.isfinite(out.elapsed_s):
+            return
+        edge_attr = 'on_sample' if kind == 'open' else 'off_sample'
+        flag_attr = 'open_measured' if kind == 'open' else 'close_measured'
+        rec = None
+        for cand in reversed(st.pulses):
+            edge = getattr(cand, edge_attr)
+            if edge is not None and edge < k:
+                rec = cand
+                break
+        if rec is None or getattr(rec, flag_attr):
+            return
+        setattr(rec, flag_attr, True)
+        measured = out.elapsed_s - cfg.elapsed_bias_s
+        if kind == 'open':
+            e_timing = rec.dt_desired_open_s - measured
+            error = rec.on_sample + round_half_up(measured / ts) - rec.desired_open_event
+            st.e_timing_open_s = e_timing
+            st.event_error_open_s = error * ts
+            st.fresh_open = (-e_timing, error, rec.adv_open)
+        else:
+            e_timing = rec.dt_desired_close_s - measured
+            error = rec.off_sample + round_half_up(measured / ts) - rec.desired_close_event
+            st.e_timing_close_s = e_timing
+            st.event_error_close_s = error * ts
+            st.fresh_close = (-e_timing, error, rec.adv_close)
+
+    # -- per-cycle update -----------------------------------------------------------------------
+    def _confirm(self, wanted: int) -> None:
+        st = self.state
+        if wanted == st.k:
+            st.pending_k, st.pending_count = None, 0
+            return
+        if wanted == st.pending_k:
+            st.pending_count += 1
+        else:
+            st.pending_k, st.pending_count = wanted, 1
+        if st.pending_count >= self.config.confirm_cycles:
+            st.k = wanted
+            st.pending_k, st.pending_count = None, 0
+
+    def _paper_update(self, x: float, table: Sequence[float], hysteresis: float) -> None:
+        st = self.state
+        cap = self.config.k_cap
+        wanted = map_table(x, table, st.k, hysteresis)
+        st.saturated = wanted > cap
+        self._confirm(min(wanted, cap))
+
+    def _integrate(self, s: float, fresh: Tuple[float, int, int], lo: int,
+                   hi: int) -> Tuple[float, bool]:
+        _, error, adv_pulse = fresh
+        a_now = round_half_up(s)
+        raw = s + self.config.improved_gain * (error + adv_pulse - a_now)
+        if raw > hi:
+            return float(hi), True
+        if raw < lo:
+            return float(lo), True
+        return raw, False
+
+    def _cycle_update(self, rpm: float, b_hat: float) -> None:
+        st = self.state
+        cfg = self.config
+        fresh_open, fresh_close = st.fresh_open, st.fresh_close
+        st.fresh_open = st.fresh_close = None
+        if rpm > cfg.rpm_limit:
+            st.rpm_limited = True
+            st.saturated = False
+            st.k = st.k_open = st.k_close = 0
+            return
+        st.rpm_limited = False
+        if cfg.mode == 'open-loop':
+            st.k = 0
+        elif cfg.mode == 'paper-identified':
+            if b_hat is not None and math.isfinite(b_hat):
+                self._paper_update(float(b_hat), cfg.b_table, cfg.b_hysteresis)
+        elif cfg.mode == 'paper-sensorless':
+            late_open = None if fresh_open is None else fresh_open[0]
+            late_close = None if fresh_close is None else fresh_close[0]
+            x = _combine(late_open, late_close, cfg.sensorless_combine)
+            if x is not None:
+                self._paper_update(x, cfg.e_table_s, cfg.e_hysteresis_s)
+        if cfg.mode != 'improved':
+            st.k_open = st.k_close = st.k
+            return
+        lo, hi = -cfg.improved_max_retard_samples, cfg.improved_max_advance_samples
+        sat_open = sat_close = False
+        if fresh_open is not None:
+            st.s_open, sat_open = self._integrate(st.s_open, fresh_open, lo, hi)
+        if fresh_close is not None:
+            st.s_close, sat_close = self._integrate(st.s_close, fresh_close, lo, hi)
+        if fresh_open is not None or fresh_close is not None:
+            st.saturated = sat_open or sat_close
+        st.k_open = round_half_up(st.s_open)
+        st.k_close = round_half_up(st.s_close)
+        st.k = round_half_up(0.5 * (st.k_open + st.k_close))
+
+    # -- sample -------------------------------------------------------------------------------
+    def update(self, time: float, period: float, ecu: Optional[EcuOutput] = None,
+               detector_open: Optional[DetectorOutput] = None,
+               detector_close: Optional[DetectorOutput] = None,
+               b_hat: float = math.nan) -> ControllerOutput:
+        """Advance one sample; see the class and module docstrings for the rules."""
+        cfg = self.config
+        if not abs(period - cfg.sample_time_s) <= 1e-9 * cfg.sample_time_s:
+            raise ValueError(
+                f'parameter period={period!r} must equal sample_time_s={cfg.sample_time_s!r}')
+        k = int(round(time / period))
+        st = self.state
+        self._measure(k, detector_open, 'open')
+        self._measure(k, detector_close, 'close')
+        updated = False
+        if ecu is not None and (st.last_preview_sample is None
+                                or ecu.preview_sample > st.last_preview_sample):
+            p = ecu.preview_sample
+            on = bool(ecu.preview_on)
+            if on and not st.last_preview_on:
+                self._cycle_update(ecu.rpm, b_hat)
+                updated = True
+                target = p - st.k_open
+                st.late = target < k
+                ts = cfg.sample_time_s
+                st.pulses.append(PulseRecord(
+                    desired_on=p,
+                    desired_open_event=ecu.desired_open_event_sample,
+                    desired_close_event=ecu.desired_close_event_sample,
+                    dt_desired_open_s=(ecu.desired_open_event_sample
+                                       - ecu.desired_open_cmd_sample) * ts,
+                    dt_desired_close_s=(ecu.desired_close_event_sample
+                                        - ecu.desired_close_cmd_sample) * ts,
+                    adv_open=st.k_open, adv_close=st.k_close, on_sample=max(target, k)))
+                del st.pulses[:-4]
+            elif st.last_preview_on and not on and st.pulses:
+                rec = st.pulses[-1]
+                if rec.desired_off is None:
+                    target = p - rec.adv_close
+                    st.late = st.late or target < k
+                    rec.desired_off = p
+                    rec.off_sample = max(target, k, rec.on_sample + 1)
+            st.last_preview_sample = p
+            st.last_preview_on = on
+        command_on = any(
+            r.on_sample <= k and (r.off_sample is None or k < r.off_sample) for r in st.pulses)
+        reasons = []
+        if st.rpm_limited:
+            reasons.append(f'rpm above limit {cfg.rpm_limit:g}: K held at 0')
+        if st.saturated:
+            reasons.append('advance saturated: desired event out of reach')
+        if st.late:
+            reasons.append('preview too short: advanced edge issued late')
+        ts = cfg.sample_time_s
+        return ControllerOutput(
+            command_v=cfg.max_voltage_v if command_on else 0.0, command_on=command_on,
+            k=st.k, k_open=st.k_open, k_close=st.k_close,
+            advance_open_s=st.k_open * ts, advance_close_s=st.k_close * ts,
+            e_timing_open_s=st.e_timing_open_s, e_timing_close_s=st.e_timing_close_s,
+            event_error_open_s=st.event_error_open_s,
+            event_error_close_s=st.event_error_close_s, cycle_updated=updated,
+            rpm_limited=st.rpm_limited, saturated=st.saturated, late=st.late,
+            reason='; '.join(reasons))
+
+
+def _combine(late_open: Optional[float], late_close: Optional[float],
+             how: str) -> Optional[float]:
+    """Combine the opening and closing lateness (-E_timing) of paper-sensorless."""
+    if how == 'open':
+        return late_open
+    if how == 'close':
+        return late_close
+    values = [v for v in (late_open, late_close) if v is not None]
+    if not values:
+        return None
+    if how == 'max':
+        return max(values)
+    return sum(values) / len(values)
