@@ -173,3 +173,11 @@ def test_detector_bad_config_names_parameter(kwargs, name):
 def test_laser_bad_config_names_parameter(kwargs, name):
     with pytest.raises(ValueError, match=name):
         LaserConfig(**kwargs)
+
+
+def test_from_dict_rejects_unknown_names():
+    with pytest.raises(ValueError, match='unknown'):
+        DetectorConfig.from_dict({'threshold': 1e-4})
+    with pytest.raises(ValueError, match='unknown'):
+        LaserConfig.from_dict({'noise': 1e-6})
+    assert DetectorConfig.from_dict({'kind': 'close'}).kind == 'close'

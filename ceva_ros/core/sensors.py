@@ -66,6 +66,12 @@ class LaserConfig:
         for name, value in validate(LASER_SPECS, asdict(self)).items():
             object.__setattr__(self, name, value)
 
+    @classmethod
+    def from_dict(cls, values: dict) -> 'LaserConfig':
+        """Build from a mapping (unknown names raise ValueError)."""
+        validate(LASER_SPECS, dict(values))
+        return cls(**values)
+
 
 @dataclass
 class LaserState:
@@ -148,6 +154,12 @@ class DetectorConfig:
             raise ValueError(
                 f'parameter close_threshold_m={self.close_threshold_m!r} must be < '
                 f'max_lift_m={self.max_lift_m!r}')
+
+    @classmethod
+    def from_dict(cls, values: dict) -> 'DetectorConfig':
+        """Build from a mapping (unknown names raise ValueError)."""
+        validate(DETECTOR_SPECS, dict(values))
+        return cls(**values)
 
 
 @dataclass(frozen=True)
