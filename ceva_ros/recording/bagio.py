@@ -14,11 +14,12 @@ from io import BytesIO
 import os
 from pathlib import Path
 import shutil
+import sqlite3
 import sys
 
 from rosbags.interfaces import (
     Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime)
-from rosbags.rosbag2 import StoragePlugin, Writer
+from rosbags.rosbag2 import CompressionMode, StoragePlugin, Writer
 from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.rosbag2.storage_mcap import Channel, McapWriter, write_channel, write_string
 from rosbags.rosbag2.storage_sqlite3 import Sqlite3Writer
@@ -70,8 +71,13 @@ class _JazzySqlite3Writer(Sqlite3Writer):
     """sqlite3 storage saying ``jazzy`` in its schema table, committed on ``flush``."""
 
     def __init__(self, path, compression):
-        """Create the database."""
-        super().__init__(path, compression)
+        """Create the database (usable from the executor thread; callers serialize access)."""
+        if compression == CompressionMode.STORAGE:
+            raise BagError('sqlite3 storage does not support storage-side compression')
+        self.path = path / f'{path.name}.db3'
+        self.conn = sqlite3.connect(f'file:{self.path}', uri=True, check_same_thread=False)
+        self.conn.executescript(self.SQLITE_SCHEMA)
+        self.cursor = self.conn.cursor()
         self.conn.execute('UPDATE schema SET ros_distro = ?', (ROS_DISTRO,))
         self.conn.commit()
 

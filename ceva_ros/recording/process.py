@@ -35,6 +35,8 @@ def add_record_arguments(parser):
                         help='stop after this many seconds (default: until SIGINT/SIGTERM)')
     parser.add_argument('--flush-period', type=float, default=1.0,
                         help='seconds between chunk flushes (bounds the loss of a SIGKILL)')
+    parser.add_argument('--report-flush', action='store_true',
+                        help='print "flushed N" on stdout after each flush (N: messages so far)')
     parser.add_argument('--progress', type=float, default=0.0,
                         help='print message counts to stderr every this many seconds')
     return parser
@@ -57,11 +59,18 @@ def run_recorder(args, prog='bag_recorder'):
     def _subscribed(name, msgtype):
         print(f'subscribed {name} {msgtype}', flush=True)
 
+    flushed = {'last': -1}
+
+    def _flushed(total):
+        if args.report_flush and total != flushed['last']:
+            flushed['last'] = total
+            print(f'flushed {total}', flush=True)
+
     recorder = Recorder(
         None, args.output, topics=topics, regex=None if args.all else args.regex,
         exclude=args.exclude, storage=args.storage, overwrite=args.overwrite,
         include_hidden=args.include_hidden, flush_period=args.flush_period,
-        on_subscribe=_subscribed)
+        on_subscribe=_subscribed, on_flush=_flushed)
     try:
         try:
             recorder.start()

@@ -15,6 +15,7 @@ import time
 
 import rclpy
 from rclpy.context import Context
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
@@ -66,7 +67,7 @@ class Recorder:
     def __init__(self, node_or_context=None, out_dir='bag', topics=None, regex=None,
                  exclude=None, storage='mcap', overwrite=False, include_hidden=False,
                  discovery_period=0.2, flush_period=1.0, depth=1000, node_name='bag_recorder',
-                 on_subscribe=None):
+                 on_subscribe=None, on_flush=None):
         """Configure; nothing is created before ``start()``."""
         self.out_dir = out_dir
         self.storage = storage
@@ -80,6 +81,7 @@ class Recorder:
         self.depth = depth
         self.node_name = node_name
         self.on_subscribe = on_subscribe
+        self.on_flush = on_flush
         self._given = node_or_context
         self._own_context = None
         self._node = None
@@ -150,12 +152,26 @@ class Recorder:
             # EventsExecutor: always a finite timeout (an infinite spin never returns).
             self._executor.spin_once(timeout_sec=0.1)
 
+    def _drain(self, limit=2.0):
+        """Take what the subscriptions still hold (bounded), as rosbag2 does on shutdown."""
+        if self._executor is None or not self._node.context.ok():
+            return
+        deadline = time.monotonic() + limit
+        before = -1
+        while time.monotonic() < deadline:
+            total = sum(self._counts.values())
+            if total == before:
+                return
+            before = total
+            self._executor.spin_once(timeout_sec=0.05)
+
     def stop(self):
         """Stop recording, close the bag (writing ``metadata.yaml``) and return the counts."""
         self._running = False
         if self._thread is not None:
             self._thread.join(timeout=10.0)
             self._thread = None
+            self._drain()
         node = self._node
         if node is not None:
             for timer in self._timers:
@@ -236,7 +252,7 @@ class Recorder:
                 left = deadline - time.monotonic()
                 if left <= 0 or self.failed.is_set():
                     return False
-                self.changed.wait(min(left, 0.05))
+                self.changed.wait(min(left, 0.5))  # woken by discovery / matched events
         return True
 
     # -- callbacks -------------------------------------------------------------------------
@@ -274,13 +290,18 @@ class Recorder:
                 self._counts[name] = 0
             qos = subscription_qos([i.qos_profile for i in infos], self.depth)
             self._subs[name] = node.create_subscription(
-                cls, name, self._callback(name, conn), qos, raw=True)
+                cls, name, self._callback(name, conn), qos, raw=True,
+                event_callbacks=SubscriptionEventCallbacks(matched=self._on_matched))
             added = True
             if self.on_subscribe is not None:
                 self.on_subscribe(name, msgtype)
-        if added or self.topics is not None:
+        if added:
             with self.changed:
                 self.changed.notify_all()
+
+    def _on_matched(self, _status):
+        with self.changed:
+            self.changed.notify_all()
 
     def _callback(self, name, conn):
         writer = self._writer
@@ -310,6 +331,28 @@ class Recorder:
                 self._writer.flush()
             except Exception as exc:
                 self._fail(exc)
+                return
+            total = sum(self._counts.values())
+        if self.on_flush is not None:
+            self.on_flush(total)
+        with self.changed:
+            self.changed.notify_all()
+
+    def wait_for_counts(self, expected, timeout=10.0):
+        """
+        Wait until each topic of ``expected`` (name -> count) has at least that many messages.
+
+        Returns True on success, False after ``timeout`` seconds.
+        """
+        expected = {_normalize(k): v for k, v in expected.items()}
+        deadline = time.monotonic() + timeout
+        with self.changed:
+            while any(self._counts.get(k, 0) < v for k, v in expected.items()):
+                left = deadline - time.monotonic()
+                if left <= 0 or self.failed.is_set():
+                    return False
+                self.changed.wait(min(left, 0.05))
+        return True
 
     def _fail(self, exc):
         """Stop writing after a storage error (disk full, file too large, I/O error)."""
