@@ -11,10 +11,13 @@ package_name = 'ceva_ros'
 NODE_EXECUTABLES = (
     'plant_emulator',
     'detector',
+    'open_detector',
+    'close_detector',
     'damping_identifier',
     'timing_controller',
     'ecu_timing_generator',
     'bag_recorder',
+    'lockstep_clock',
 )
 
 setup(

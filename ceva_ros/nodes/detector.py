@@ -1,0 +1,70 @@
+"""
+Open / close detector node: the cheap elapsed-time detectors of Figure 11 (eq 15).
+
+Wraps :class:`ceva_ros.core.sensors.EventDetector`. Inputs: ``valve/state`` (the true lift: the
+detector is a contact on the real valve) and ``servo/command`` (its edges arm the detector).
+Outputs every sample: ``<kind>_detector/state``; on each completed measurement:
+``<kind>_detector/event`` (``sensor_msgs/TimeReference``: header.stamp = detection sample,
+time_ref = command edge sample). ``kind`` (read-only) is ``open`` or ``close``.
+"""
+
+import sys
+
+from ceva_ros.core.sensors import DETECTOR_SPECS, DetectorConfig, EventDetector, is_command_on
+from ceva_ros.ros.base_node import CevaNode, JointOutput, run_node, stamp_of
+from ceva_ros.ros.signals import parse_command, parse_valve_lift
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import TimeReference
+
+
+class DetectorNode(CevaNode):
+    """One open or close detector (``kind`` parameter, read-only)."""
+
+    def __init__(self, kind=None, node_name=None, **kwargs):
+        """
+        Build the node; ``kind`` given: force it (node name ``<kind>_detector``).
+
+        ``kind`` None: the ``kind`` parameter decides (``-p kind:=close``), node name
+        ``detector`` unless ``node_name`` is given (``-r __node:=close_detector``).
+        """
+        if kind is not None:
+            overrides = list(kwargs.pop('parameter_overrides', None) or [])
+            overrides = [p for p in overrides if p.name != 'kind']
+            overrides.append(Parameter('kind', value=kind))
+            kwargs['parameter_overrides'] = overrides
+        super().__init__(node_name or (f'{kind}_detector' if kind else 'detector'),
+                         core_specs=DETECTOR_SPECS.values(), **kwargs)
+        self.kind = self.params['kind']
+        self.core = EventDetector(DetectorConfig(**self.core_values(DETECTOR_SPECS.values())))
+        self.lift = self.add_input('valve_state', parse_valve_lift, 0.0)
+        self.command = self.add_input('servo_command', parse_command, 0.0)
+        self.state_out = JointOutput(self, f'{self.kind}_detector_state')
+        self.event_pub = self.add_output(f'{self.kind}_detector_event')
+        self.event_msg = TimeReference()
+        self.event_msg.source = self.fqn
+        self.start()
+
+    def on_tick(self, k: int, t: float) -> None:
+        """Sample k: detector update on the previous sample's lift and command (eq 15)."""
+        out = self.core.update(t, self.Ts, self.lift.value, is_command_on(self.command.value))
+        pos = self.state_out.position
+        pos[0] = 1.0 if out.contact else 0.0
+        pos[1] = out.elapsed_s if out.count > 0 else 0.0
+        pos[2] = float(out.count)
+        pos[3] = float(out.missed)
+        pos[4] = 1.0 if out.event else 0.0
+        self.state_out.publish(k)
+        if out.event:
+            stamp_of(k, self.ts_ns, self.event_msg.header.stamp)
+            stamp_of(self.wire_sample(self.core.state.edge_sample), self.ts_ns,
+                     self.event_msg.time_ref)
+            self.event_pub.publish(self.event_msg)
+
+
+def main(args=None) -> int:
+    """``ros2 run ceva_ros detector --ros-args -p kind:=close -r __node:=close_detector``."""
+    return run_node(DetectorNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""
+ECU timing generator node: the desired valve command ``v`` of eq (13), previewed ``L`` ahead.
+
+Wraps :class:`ceva_ros.core.ecu.EcuTimingGenerator`. No inputs (the engine speed ``rpm`` is a
+parameter that may change at run time). Output every sample: ``ecu/desired`` (the preview
+``v_desired(k + L)`` and the schedule of the previewed cycle, sample indices on the wire frame).
+"""
+
+import sys
+
+from ceva_ros.core.ecu import ECU_SPECS, EcuConfig, EcuTimingGenerator
+from ceva_ros.ros.base_node import CevaNode, JointOutput, run_node
+from ceva_ros.ros.signals import COMMAND_MAX_V
+
+_FIXED = ('sample_time_s',)
+
+
+class EcuTimingGeneratorNode(CevaNode):
+    """The ECU / valve timing generator of Figure 11."""
+
+    def __init__(self, node_name: str = 'ecu_timing_generator', **kwargs):
+        specs = [s for s in ECU_SPECS.values() if s.name not in _FIXED]
+        super().__init__(node_name, core_specs=specs, settable=('rpm',), **kwargs)
+        self.core = EcuTimingGenerator(EcuConfig.from_dict(
+            self.core_values(specs) | {'sample_time_s': self.Ts}))
+        self.rpm = self.params['rpm']
+        self.out = JointOutput(self, 'ecu_desired')
+        self.start()
+
+    def on_parameter(self, name, value) -> None:
+        """``rpm`` at run time: takes effect at the next cycle boundary of the preview."""
+        if name == 'rpm':
+            self.rpm = value
+
+    def on_tick(self, k: int, t: float) -> None:
+        """Sample k: the preview of sample k + L (eq 13)."""
+        out = self.core.update(t, self.Ts, self.rpm)
+        p = self.out.position
+        w = self.k_origin
+        p[0] = COMMAND_MAX_V if out.preview_on else 0.0
+        p[1] = float(out.preview_sample - out.sample)
+        p[2] = float(out.cycle_index)
+        p[3] = float(out.desired_open_cmd_sample + w)
+        p[4] = float(out.desired_close_cmd_sample + w)
+        p[5] = float(out.desired_open_event_sample + w)
+        p[6] = float(out.desired_close_event_sample + w)
+        p[7] = out.rpm
+        self.out.publish(k)
+
+
+def main(args=None) -> int:
+    """``ros2 run ceva_ros ecu_timing_generator``."""
+    return run_node(EcuTimingGeneratorNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

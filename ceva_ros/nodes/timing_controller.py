@@ -1,0 +1,90 @@
+"""
+Valve timing controller node: the timing compensation factor ``K`` (eqs 13-15, Table 2).
+
+Wraps :class:`ceva_ros.core.controller.TimingController`. Inputs: ``ecu/desired`` (the preview
+of the desired command), ``open_detector/state`` and ``close_detector/state`` (elapsed times),
+``identifier/b_hat``. Outputs every sample: ``servo/command`` and ``controller/status``.
+"""
+
+import math
+import sys
+
+from ceva_ros.core.controller import CONTROLLER_SPECS, ControllerConfig, TimingController
+from ceva_ros.core.ecu import EcuOutput
+from ceva_ros.ros.base_node import CevaNode, JointOutput, run_node
+from ceva_ros.ros.signals import parse_b_hat, parse_detector_state, parse_ecu_desired
+
+_FIXED = ('sample_time_s',)
+
+
+class TimingControllerNode(CevaNode):
+    """The valve timing controller of section 3.2."""
+
+    def __init__(self, node_name: str = 'timing_controller', **kwargs):
+        specs = [s for s in CONTROLLER_SPECS.values() if s.name not in _FIXED]
+        super().__init__(node_name, core_specs=specs, **kwargs)
+        self.core = TimingController(ControllerConfig.from_dict(
+            self.core_values(specs) | {'sample_time_s': self.Ts}))
+        self.ecu = self.add_input('ecu_desired', parse_ecu_desired, None)
+        self.det_open = self.add_input('open_detector_state', parse_detector_state, None)
+        self.det_close = self.add_input('close_detector_state', parse_detector_state, None)
+        self.b_hat = self.add_input('b_hat', parse_b_hat, math.nan)
+        self.command_out = JointOutput(self, 'servo_command', fields=('effort',))
+        self.status_out = JointOutput(self, 'controller_status')
+        self.last = None
+        self.start()
+
+    def _ecu_output(self):
+        v = self.ecu.value
+        if v is None or not self.is_fresh(self.ecu):
+            return None
+        on, lead, cycle, ocmd, ccmd, oev, cev, rpm = v
+        if lead != self.params['lead_samples']:
+            self.set_fault('lead', f'ECU preview L={lead} != lead_samples='
+                                   f'{self.params["lead_samples"]}')
+        s = self.core_sample(self.ecu.value_sample)
+        w = self.k_origin
+        return EcuOutput(sample=s, preview_sample=s + lead, preview_on=on, cycle_index=cycle,
+                         desired_open_cmd_sample=ocmd - w, desired_close_cmd_sample=ccmd - w,
+                         desired_open_event_sample=oev - w, desired_close_event_sample=cev - w,
+                         rpm=rpm)
+
+    def on_tick(self, k: int, t: float) -> None:
+        """Sample k: eq (14) command from the previous sample's preview, elapsed times, b_hat."""
+        ecu = self._ecu_output()
+        b_hat = self.b_hat.value if self.is_fresh(self.b_hat) else math.nan
+        out = self.core.update(t, self.Ts, ecu, self.det_open.value, self.det_close.value, b_hat)
+        self.last = out
+        self.command_out.effort[0] = out.command_v
+        self.command_out.publish(k)
+        p = self.status_out.position
+        p[0] = float(out.k)
+        p[1] = float(out.k_open)
+        p[2] = float(out.k_close)
+        p[3] = out.e_timing_open_s
+        p[4] = out.e_timing_close_s
+        p[5] = out.event_error_open_s
+        p[6] = out.event_error_close_s
+        p[7] = 1.0 if out.cycle_updated else 0.0
+        p[8] = 1.0 if out.rpm_limited else 0.0
+        p[9] = 1.0 if out.saturated else 0.0
+        p[10] = 1.0 if out.late else 0.0
+        p[11] = 1.0 if out.command_on else 0.0
+        self.status_out.publish(k)
+
+    def extra_diagnostics(self):
+        """K, advances and the controller's flags."""
+        out = self.last
+        if out is None:
+            return []
+        return [('K', str(out.k)), ('k_open', str(out.k_open)), ('k_close', str(out.k_close)),
+                ('reason', out.reason)]
+
+
+def main(args=None) -> int:
+    """``ros2 run ceva_ros timing_controller``."""
+    return run_node(TimingControllerNode, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

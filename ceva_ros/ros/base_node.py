@@ -1,0 +1,588 @@
+"""
+The common shell of every bench node: sample clock, inputs, stamping, diagnostics, lockstep.
+
+A node of the bench is a thin :class:`CevaNode` subclass: it declares its core's ParamSpecs,
+builds the core object, registers its inputs (:meth:`CevaNode.add_input`) and outputs, and
+implements :meth:`CevaNode.on_tick` (called once per sample ``k`` with ``t = k * Ts``, the
+sample time of eqs (1)-(15) with ``T = Ts``). The shell does the rest:
+
+- **Sample clock.** Real time: a ``Ts`` timer on the node's clock; the sample index is
+  ``k = round(now / Ts)``, so every node of a machine shares the same sample grid and a missed
+  tick shows as a skipped sample. Lockstep: no timer; step ``k`` comes from the reliable
+  ``/lockstep/step`` topic (:mod:`ceva_ros.ros.lockstep`) and runs once the inputs stamped
+  ``k - 1`` of every input topic have arrived, then the node acknowledges it.
+- **Stamping.** ``header.stamp = k * Ts`` exactly (integer nanoseconds). Sample indices carried
+  in messages are wire indices too; the core's time starts at the node's first sample
+  (:meth:`CevaNode.on_tick`).
+- **Input validation.** A message that cannot be used (NaN, infinite, out of range, wrong
+  channel names or array length, off the sample grid, out of order, stale) is refused and
+  counted by topic and reason; the node keeps the last good value and never raises.
+- **Staleness.** Real time: an input not refreshed within ``input_timeout_s`` is stale
+  (``Input.fresh`` false); the node decides what that means (the plant de-energises its servo).
+- **Diagnostics.** A ``diagnostic_msgs/DiagnosticArray`` on ``/diagnostics`` every
+  ``diagnostics_period_s`` of steady (wall) time: achieved rate, late ticks, skipped samples,
+  period deviation, inputs refused and stale, active faults.
+"""
+
+from collections import deque
+import gc
+import math
+import os
+import signal
+import sys
+from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
+
+from builtin_interfaces.msg import Time
+from ceva_ros.core.paramspec import ParamSpec
+from ceva_ros.ros import topics
+from ceva_ros.ros.params import SpecParameters
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState, TimeReference
+
+NS_PER_S = 1_000_000_000
+
+#: Node-level parameters every bench node declares (besides its core's).
+BASE_SPECS = (
+    ParamSpec('Ts', 1e-3, 's', 'sample time Ts of the node (Table 1)', low=1e-5, high=1.0,
+              read_only=True),
+    ParamSpec('lockstep', False, '1', 'lockstep mode: steps come from /lockstep/step under '
+              'use_sim_time instead of a wall-clock timer', read_only=True),
+    ParamSpec('input_timeout_s', 0.02, 's', 'real time: an input older than this is stale',
+              low=0.0, high=10.0, low_exclusive=True),
+    ParamSpec('diagnostics_period_s', 1.0, 's', 'period of /diagnostics (steady time)',
+              low=0.01, high=60.0, read_only=True),
+    ParamSpec('late_tick_margin_s', 1e-3, 's', 'a tick whose period exceeds Ts by more than '
+              'this counts as late', low=0.0, high=1.0),
+)
+
+#: Node-level parameters that may change at run time.
+BASE_SETTABLE = ('input_timeout_s', 'late_tick_margin_s')
+
+
+class InputRefused(ValueError):
+    """A message that cannot be used; ``str(exc)`` is the reason counted on /diagnostics."""
+
+
+def stamp_of(k: int, ts_ns: int, out: Optional[Time] = None) -> Time:
+    """Return (or fill ``out`` with) the stamp of sample ``k``: ``k * Ts`` in integer ns."""
+    ns = k * ts_ns
+    if out is None:
+        out = Time()
+    out.sec = ns // NS_PER_S
+    out.nanosec = ns % NS_PER_S
+    return out
+
+
+def stamp_ns(stamp: Time) -> int:
+    """Integer nanoseconds of a ``builtin_interfaces/Time``."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def finite(x: float, what: str, low: float = -math.inf, high: float = math.inf) -> float:
+    """Return ``x`` if finite and inside ``[low, high]``, else raise :class:`InputRefused`."""
+    if not math.isfinite(x):
+        raise InputRefused(f'non-finite {what}')
+    if x < low or x > high:
+        raise InputRefused(f'{what} out of range')
+    return x
+
+
+def joint_values(msg, channels: Sequence[str], fld: str = 'position') -> List[float]:
+    """
+    Values of a JointState carrier, checked against the topic's channel names.
+
+    Raises :class:`InputRefused` for wrong names, wrong array length or a non-finite value.
+    """
+    if list(msg.name) != list(channels):
+        raise InputRefused('wrong names' if len(msg.name) == len(channels) else 'wrong length')
+    values = getattr(msg, fld)
+    if len(values) != len(channels):
+        raise InputRefused('wrong length')
+    out = list(values)
+    for v in out:
+        if not math.isfinite(v):
+            raise InputRefused('non-finite value')
+    return out
+
+
+class Input:
+    """
+    One input topic of a node: last good value, its sample index, refusals and lockstep buffer.
+
+    ``parse(msg)`` returns the value the node uses or raises :class:`InputRefused`.
+    ``value`` is ``default`` until a good message arrives; ``value_sample`` is the wire sample
+    index of ``value`` (None for the default). ``sample`` is the latest accepted stamp.
+    """
+
+    def __init__(self, node: 'CevaNode', key: str, parse: Callable[[Any], Any], default: Any,
+                 lockstep_required: bool = True):
+        self.node = node
+        self.topic = topics.topic(key)
+        self.parse = parse
+        self.default = default
+        self.value = default
+        self.value_sample: Optional[int] = None
+        self.sample: Optional[int] = None
+        self.received_ns: Optional[int] = None
+        self.lockstep_required = lockstep_required
+        self.refused: Dict[str, int] = {}
+        self.accepted = 0
+        self.stale_events = 0
+        self.was_fresh = False
+        self.buffer: Dict[int, Any] = {}
+        self.subscription = node.create_subscription(
+            self.topic.msg_type, self.topic.name, self._on_msg,
+            self.topic.sub_qos(node.lockstep))
+
+    @property
+    def refused_total(self) -> int:
+        """Messages refused on this input, all reasons."""
+        return sum(self.refused.values())
+
+    def refuse(self, reason: str) -> None:
+        """Count one refused message."""
+        self.refused[reason] = self.refused.get(reason, 0) + 1
+
+    def _on_msg(self, msg) -> None:
+        node = self.node
+        try:
+            ns = stamp_ns(msg.header.stamp)
+            k, rem = divmod(ns + node.ts_ns // 2, node.ts_ns)
+            if abs(rem - node.ts_ns // 2) > node.ts_ns // 10:
+                raise InputRefused('stamp off the sample grid')
+            if self.sample is not None and k <= self.sample:
+                raise InputRefused('out of order')
+            if not node.lockstep:
+                now = node.get_clock().now().nanoseconds
+                if now - ns > node.input_timeout_ns:
+                    raise InputRefused('stale')
+            value = self.parse(msg)
+        except InputRefused as exc:
+            self.refuse(str(exc))
+            return
+        except Exception as exc:  # a malformed message never crashes the node
+            self.refuse(f'unusable ({type(exc).__name__})')
+            return
+        self.accepted += 1
+        self.sample = k
+        if node.lockstep:
+            self.buffer[k] = value
+            node._lockstep_try()
+        else:
+            self.value = value
+            self.value_sample = k
+            self.received_ns = node._steady_ns()
+
+    def fresh(self, now_steady_ns: int) -> bool:
+        """Real time: True if a good message arrived within ``input_timeout_s``."""
+        if self.received_ns is None:
+            return False
+        return now_steady_ns - self.received_ns <= self.node.input_timeout_ns
+
+
+class JointOutput:
+    """
+    A preallocated ``sensor_msgs/JointState`` publisher of one :mod:`topics` signal.
+
+    ``position`` / ``velocity`` / ``effort`` are the message's arrays (one entry per channel,
+    zeros): a node writes ``out.position[i] = x`` and calls ``out.publish(k)``.
+    """
+
+    def __init__(self, node: 'CevaNode', key: str, fields: Sequence[str] = ('position',)):
+        self.node = node
+        self.topic = topics.topic(key)
+        self.publisher = node.add_output(key)
+        n = len(self.topic.channels)
+        self.msg = JointState(name=list(self.topic.channels))
+        for f in fields:
+            setattr(self.msg, f, [0.0] * n)
+        self.position = self.msg.position
+        self.velocity = self.msg.velocity
+        self.effort = self.msg.effort
+
+    def publish(self, k: int) -> None:
+        """Stamp with ``k * Ts`` and publish."""
+        stamp_of(k, self.node.ts_ns, self.msg.header.stamp)
+        self.publisher.publish(self.msg)
+
+
+class CevaNode(Node):
+    """
+    Common node shell (see the module docstring); subclasses implement :meth:`on_tick`.
+
+    ``core_specs`` are the ParamSpecs of the wrapped core, ``node_specs`` extra node-level ones;
+    ``settable`` names those a running node applies (:meth:`on_parameter`), all others are
+    declared read-only. ``self.params`` holds the checked values after construction.
+    """
+
+    def __init__(self, node_name: str, core_specs: Iterable[ParamSpec] = (),
+                 node_specs: Iterable[ParamSpec] = (), settable: Iterable[str] = (),
+                 **kwargs):
+        super().__init__(node_name, **kwargs)
+        specs = list(BASE_SPECS) + list(node_specs) + list(core_specs)
+        self._params = SpecParameters(self, specs, tuple(BASE_SETTABLE) + tuple(settable),
+                                      self._on_param_change)
+        self.params: Dict[str, Any] = self._params.values
+        self.Ts: float = self.params['Ts']
+        self.ts_ns: int = int(round(self.Ts * NS_PER_S))
+        self.lockstep: bool = self.params['lockstep']
+        self.input_timeout_ns = int(self.params['input_timeout_s'] * NS_PER_S)
+        self.late_margin_ns = int(self.params['late_tick_margin_s'] * NS_PER_S)
+        if self.lockstep:
+            self.set_parameters([Parameter('use_sim_time', value=True)])
+        self.fqn = self.get_fully_qualified_name()
+        self.inputs: Dict[str, Input] = {}
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        # Sample bookkeeping.
+        self.k: Optional[int] = None
+        self.ticks = 0
+        self.late_ticks = 0
+        self.skipped_samples = 0
+        self._last_tick_steady: Optional[int] = None
+        self._period_dev_ns: List[int] = []
+        self._window_ticks = 0
+        self._window_start = self._steady_ns()
+        self.faults: Dict[str, str] = {}
+        self.fault_events = 0
+        self.tick_errors = 0
+        self.tick_steady_ns = 0
+        self.k_origin: Optional[int] = None
+        # Lockstep state.
+        self._pending: deque = deque()
+        self._last_done: Optional[int] = None
+        self._first_step: Optional[int] = None
+        self._ack_msg = TimeReference()
+        self._ack_msg.source = self.fqn
+        self._ack_pub = None
+        self._timer = None
+        self._started = False
+        self._diag_pub = self.create_publisher(
+            DiagnosticArray, topics.topic('diagnostics').name, topics.DIAGNOSTICS_QOS)
+        self._diag_timer = self.create_timer(
+            self.params['diagnostics_period_s'], self.publish_diagnostics, clock=self._steady)
+
+    # --- building blocks for subclasses ---------------------------------------------------------
+    def add_input(self, key: str, parse: Callable[[Any], Any], default: Any,
+                  lockstep_required: bool = True) -> Input:
+        """Subscribe to topic ``key`` of :mod:`topics`; returns the :class:`Input`."""
+        inp = Input(self, key, parse, default, lockstep_required)
+        self.inputs[key] = inp
+        return inp
+
+    def add_output(self, key: str):
+        """Create the publisher of topic ``key`` of :mod:`topics` with its QoS."""
+        t = topics.topic(key)
+        return self.create_publisher(t.msg_type, t.name, t.pub_qos)
+
+    def stamp(self, msg, k: int):
+        """Set ``msg.header.stamp`` to the sample time ``k * Ts``; returns ``msg``."""
+        stamp_of(k, self.ts_ns, msg.header.stamp)
+        return msg
+
+    def core_values(self, specs: Iterable[ParamSpec], prefix: str = '',
+                    fixed: Optional[Dict[str, Any]] = None) -> Dict[str, Any]:
+        """
+        Return the checked values of a core's specs (declared as ``prefix + name``).
+
+        ``fixed`` supplies values the node sets itself (e.g. ``sample_time_s`` = ``Ts``).
+        """
+        out = {}
+        for spec in specs:
+            if fixed and spec.name in fixed:
+                out[spec.name] = fixed[spec.name]
+            else:
+                out[spec.name] = self.params[prefix + spec.name]
+        return out
+
+    def set_fault(self, name: str, text: str) -> None:
+        """Raise an active fault (reported on /diagnostics until cleared)."""
+        if name not in self.faults:
+            self.fault_events += 1
+            self.get_logger().warning(f'fault {name}: {text}')
+        self.faults[name] = text
+
+    def clear_fault(self, name: str) -> None:
+        """Clear an active fault."""
+        if self.faults.pop(name, None) is not None:
+            self.get_logger().info(f'fault {name} cleared')
+
+    def start(self) -> None:
+        """Start ticking (call at the end of the subclass constructor)."""
+        if self._started:
+            return
+        self._started = True
+        if self.lockstep:
+            self._ack_pub = self.create_publisher(
+                TimeReference, topics.topic('lockstep_ack').name, topics.LOCKSTEP_QOS)
+            t = topics.topic('lockstep_step')
+            self._step_sub = self.create_subscription(
+                t.msg_type, t.name, self._on_step, topics.LOCKSTEP_QOS)
+        else:
+            self._timer = self.create_timer(self.Ts, self._on_timer)
+
+    # --- to implement ---------------------------------------------------------------------------
+    def on_tick(self, k: int, t: float) -> None:
+        """
+        Compute and publish sample ``k`` from ``self.inputs[...].value``.
+
+        ``k`` is the wire sample index (stamps are ``k * Ts``); ``t = (k - k_origin) * Ts`` is
+        the core's time, counted from the node's first sample (lockstep: the clock's first step,
+        0 by default, so the core sees exactly the offline bench's times). Sample indices on the
+        wire are always wire indices: convert with :meth:`core_sample` / :meth:`wire_sample`.
+        """
+        raise NotImplementedError
+
+    def core_sample(self, wire_k: int) -> int:
+        """Sample index of the core's frame for a wire sample index."""
+        return wire_k - self.k_origin
+
+    def wire_sample(self, core_k: int) -> int:
+        """Wire sample index for a sample index of the core's frame."""
+        return core_k + self.k_origin
+
+    def is_fresh(self, inp: Input) -> bool:
+        """
+        Whether ``inp.value`` is current at this tick.
+
+        Lockstep: True once the input's publisher delivered a sample (the value is then exactly
+        the one stamped ``k - 1``). Real time: a good message arrived within ``input_timeout_s``.
+        """
+        if self.lockstep:
+            return inp.sample is not None
+        return inp.fresh(self.tick_steady_ns)
+
+    def on_parameter(self, name: str, value: Any) -> None:
+        """Apply an accepted run-time parameter change (override for node parameters)."""
+
+    # --- sample clock ---------------------------------------------------------------------------
+    def _steady_ns(self) -> int:
+        return self._steady.now().nanoseconds
+
+    def _on_param_change(self, name: str, value: Any) -> None:
+        if name == 'input_timeout_s':
+            self.input_timeout_ns = int(value * NS_PER_S)
+        elif name == 'late_tick_margin_s':
+            self.late_margin_ns = int(value * NS_PER_S)
+        self.on_parameter(name, value)
+
+    def _account(self, k: int) -> None:
+        steady = self._steady_ns()
+        if self._last_tick_steady is not None:
+            period = steady - self._last_tick_steady
+            if not self.lockstep:
+                dev = period - self.ts_ns
+                if len(self._period_dev_ns) < 100_000:
+                    self._period_dev_ns.append(abs(dev))
+                if dev > self.late_margin_ns:
+                    self.late_ticks += 1
+        if self.k is not None and k > self.k + 1:
+            self.skipped_samples += k - self.k - 1
+        self._last_tick_steady = steady
+        self.k = k
+        self.ticks += 1
+        self._window_ticks += 1
+
+    def _run(self, k: int) -> None:
+        self._account(k)
+        if self.k_origin is None:
+            self.k_origin = k
+        try:
+            self.on_tick(k, (k - self.k_origin) * self.Ts)
+        except Exception as exc:  # never crash: report and keep ticking
+            self.tick_errors += 1
+            self.set_fault('tick', f'{type(exc).__name__}: {exc}')
+
+    def _on_timer(self) -> None:
+        k = (self.get_clock().now().nanoseconds + self.ts_ns // 2) // self.ts_ns
+        if self.k is not None and k <= self.k:
+            return  # early timer: this sample is done already
+        now = self._steady_ns()
+        self.tick_steady_ns = now
+        for inp in self.inputs.values():
+            fresh = inp.fresh(now)
+            if inp.was_fresh and not fresh:
+                inp.stale_events += 1
+            inp.was_fresh = fresh
+        self._run(k)
+
+    # --- lockstep -------------------------------------------------------------------------------
+    def _on_step(self, msg) -> None:
+        k = (stamp_ns(msg.clock) + self.ts_ns // 2) // self.ts_ns
+        if self._last_done is not None and k <= self._last_done:
+            if k == self._last_done:
+                self._ack(k)  # the clock re-sent the step: our ack may have been lost
+            return
+        if self._pending and k <= self._pending[-1]:
+            return
+        self._pending.append(k)
+        self._lockstep_try()
+
+    def _lockstep_try(self) -> None:
+        while self._pending:
+            k = self._pending[0]
+            if self._first_step is None:
+                self._first_step = k
+            if k != self._first_step:
+                for inp in self.inputs.values():
+                    if not inp.lockstep_required:
+                        continue
+                    if (k - 1) not in inp.buffer:
+                        return  # wait for it
+            for inp in self.inputs.values():
+                buf = inp.buffer
+                if (k - 1) in buf:
+                    inp.value = buf.pop(k - 1)
+                    inp.value_sample = k - 1
+                    inp.was_fresh = True
+                if buf and len(buf) > 2:
+                    for old in [s for s in buf if s < k]:
+                        del buf[old]
+            self._pending.popleft()
+            self._run(k)
+            self._last_done = k
+            self._ack(k)
+
+    def _ack(self, k: int) -> None:
+        stamp_of(k, self.ts_ns, self._ack_msg.header.stamp)
+        stamp_of(k, self.ts_ns, self._ack_msg.time_ref)
+        self._ack_pub.publish(self._ack_msg)
+
+    def lockstep_waiting_for(self) -> List[str]:
+        """Lockstep: input topics whose ``k - 1`` sample the pending step still waits for."""
+        if not self._pending or self._first_step is None or self._pending[0] == self._first_step:
+            return []
+        k = self._pending[0]
+        return [inp.topic.name for inp in self.inputs.values()
+                if inp.lockstep_required and (k - 1) not in inp.buffer]
+
+    # --- diagnostics ----------------------------------------------------------------------------
+    def refused_total(self) -> int:
+        """Messages refused on every input, all reasons."""
+        return sum(inp.refused_total for inp in self.inputs.values())
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """Return the node's DiagnosticStatus (what /diagnostics carries)."""
+        now = self._steady_ns()
+        window = max(now - self._window_start, 1)
+        rate = self._window_ticks * NS_PER_S / window
+        self._window_ticks = 0
+        self._window_start = now
+        devs = sorted(self._period_dev_ns)
+        self._period_dev_ns = []
+
+        def pct(p):
+            return devs[min(len(devs) - 1, int(p * len(devs)))] / 1e6 if devs else 0.0
+
+        values = [
+            ('mode', 'lockstep' if self.lockstep else 'realtime'),
+            ('Ts_s', f'{self.Ts:g}'),
+            ('sample', str(self.k)),
+            ('ticks', str(self.ticks)),
+            ('achieved_rate_hz', f'{rate:.1f}'),
+            ('late_ticks', str(self.late_ticks)),
+            ('skipped_samples', str(self.skipped_samples)),
+            ('period_dev_p50_ms', f'{pct(0.5):.3f}'),
+            ('period_dev_p99_ms', f'{pct(0.99):.3f}'),
+            ('period_dev_max_ms', f'{(devs[-1] / 1e6 if devs else 0.0):.3f}'),
+            ('inputs_refused', str(self.refused_total())),
+            ('inputs_stale', str(sum(i.stale_events for i in self.inputs.values()))),
+            ('faults', '; '.join(f'{k}: {v}' for k, v in sorted(self.faults.items()))),
+            ('fault_events', str(self.fault_events)),
+            ('tick_errors', str(self.tick_errors)),
+        ]
+        for inp in self.inputs.values():
+            for reason, n in sorted(inp.refused.items()):
+                values.append((f'refused {inp.topic.name}: {reason}', str(n)))
+            if not self.lockstep:
+                values.append((f'fresh {inp.topic.name}', str(inp.fresh(now)).lower()))
+        if self.lockstep:
+            values.append(('lockstep_waiting_for', ', '.join(self.lockstep_waiting_for())))
+        values.extend(self.extra_diagnostics())
+        st = DiagnosticStatus()
+        st.name = self.fqn
+        st.hardware_id = self.get_namespace()
+        if self.faults:
+            st.level = DiagnosticStatus.ERROR
+            st.message = 'fault: ' + ', '.join(sorted(self.faults))
+        elif self.refused_total():
+            st.level = DiagnosticStatus.WARN
+            st.message = f'{self.refused_total()} input(s) refused'
+        else:
+            st.level = DiagnosticStatus.OK
+            st.message = 'ok'
+        st.values = [KeyValue(key=k, value=v) for k, v in values]
+        return st
+
+    def extra_diagnostics(self) -> List[tuple]:
+        """Node-specific (key, value) pairs for /diagnostics (override)."""
+        return []
+
+    def publish_diagnostics(self) -> None:
+        """Publish the DiagnosticArray on /diagnostics."""
+        try:
+            arr = DiagnosticArray()
+            arr.header.stamp = self.get_clock().now().to_msg()
+            arr.status = [self.diagnostic_status()]
+            self._diag_pub.publish(arr)
+        except Exception as exc:  # pragma: no cover - diagnostics never crash the node
+            self.get_logger().error(f'diagnostics failed: {exc}')
+
+
+def tune_gc() -> None:
+    """
+    Keep Python's garbage collector out of the 1 kHz loop (ros-wheels.md: 155 ms stalls).
+
+    Everything allocated during start-up is frozen (never scanned again) and the thresholds of
+    the older generations are raised, so a collection only scans the few young objects.
+    """
+    gc.collect()
+    gc.freeze()
+    gc.set_threshold(10_000, 50, 1_000)
+
+
+def run_node(node_factory: Callable[..., Node], args: Optional[List[str]] = None) -> int:
+    """
+    Run one node until SIGINT/SIGTERM: the ``main()`` of every node executable.
+
+    LOCALHOST discovery unless the user set otherwise; EventsExecutor with a finite timeout (it
+    otherwise ignores signals); an invalid parameter ends the process with status 2 and the
+    message naming it.
+    """
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from rclpy.experimental import EventsExecutor
+    context = rclpy.Context()
+    rclpy.init(args=args if args is not None else sys.argv, context=context,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = []
+
+    def on_signal(signum, frame):
+        stop.append(signum)
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    executor = None
+    try:
+        try:
+            node = node_factory(context=context)
+        except ValueError as exc:
+            print(f'error: {exc}', file=sys.stderr)
+            return 2
+        executor = EventsExecutor(context=context)
+        executor.add_node(node)
+        tune_gc()
+        while not stop and context.ok():
+            executor.spin_once(timeout_sec=0.1)
+        return 0
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)

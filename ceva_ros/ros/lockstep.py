@@ -1,0 +1,191 @@
+"""
+Lockstep clock: every sample completed by every node before the next begins.
+
+Protocol (topics in :mod:`ceva_ros.ros.topics`):
+
+1. The clock publishes step ``k`` on ``/lockstep/step`` (``rosgraph_msgs/Clock``, reliable,
+   keep_last 1000, transient_local) and the same time on ``/clock`` (best effort, for
+   ``use_sim_time``; it may be dropped, nothing depends on it).
+2. A node in lockstep (``lockstep:=true``) queues step ``k``; it runs it once every input topic
+   has delivered its message stamped ``k - 1`` (the first step needs none), so tick ``k`` uses
+   exactly the inputs of sample ``k - 1``, as the offline bench loop does. It publishes its
+   outputs stamped ``k`` and then acknowledges on ``/lockstep/ack`` (``sensor_msgs/
+   TimeReference``: header.stamp = ``k * Ts``, source = node FQN).
+3. When every expected node has acknowledged ``k``, the clock publishes ``k + 1``.
+4. If the acknowledgements of ``k`` do not all arrive within ``ack_timeout_s``, the clock
+   re-sends step ``k``; a node that has done ``k`` already re-acknowledges it and does nothing
+   else, so a lost message delays the graph but never changes its results.
+
+Signals and lockstep topics are transient_local, so a node or clock that matched late still
+receives the first samples: no result depends on how fast discovery was.
+"""
+
+from typing import Dict, Iterable, Optional, Set, Union
+
+from ceva_ros.core.paramspec import ParamSpec
+from ceva_ros.ros import topics
+from ceva_ros.ros.base_node import NS_PER_S, stamp_ns, stamp_of
+from ceva_ros.ros.params import SpecParameters
+from rclpy.clock import Clock as RclClock, ClockType
+from rclpy.node import Node
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import TimeReference
+
+CLOCK_SPECS = (
+    ParamSpec('Ts', 1e-3, 's', 'sample time Ts of the graph (Table 1)', low=1e-5, high=1.0,
+              read_only=True),
+    ParamSpec('expected_nodes', 1, '1', 'number of distinct nodes that must acknowledge '
+              'each step', low=1, high=1000, read_only=True),
+    ParamSpec('start_sample', 0, '1', 'first step k0', low=0, high=2 ** 62, read_only=True),
+    ParamSpec('samples', 0, '1', 'number of steps to run (0: until stopped)', low=0,
+              high=2 ** 62, read_only=True),
+    ParamSpec('ack_timeout_s', 1.0, 's', 're-send the step if not every ack arrived in this '
+              'wall time', low=0.001, high=600.0, read_only=True),
+    ParamSpec('publish_clock', True, '1', 'also publish /clock for use_sim_time',
+              read_only=True),
+)
+
+
+class LockstepClock(Node):
+    """
+    The lockstep clock node (also used in-process by the harness).
+
+    ``expected`` is either a number of distinct acknowledging nodes or the set of their FQNs.
+    ``run(n)`` lets it advance ``n`` more steps; ``done`` is True when the last allowed step has
+    been acknowledged by all. Statistics: ``steps`` completed, ``resends``.
+    """
+
+    def __init__(self, node_name: str = 'lockstep_clock',
+                 expected: Optional[Union[int, Iterable[str]]] = None, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self.params = SpecParameters(self, CLOCK_SPECS).values
+        self.Ts = self.params['Ts']
+        self.ts_ns = int(round(self.Ts * NS_PER_S))
+        if expected is None:
+            expected = self.params['expected_nodes']
+        if isinstance(expected, int):
+            self.expected_count = expected
+            self.expected_names: Optional[Set[str]] = None
+        else:
+            self.expected_names = set(expected)
+            self.expected_count = len(self.expected_names)
+        self.k = self.params['start_sample']
+        self.k0 = self.k
+        self.limit: Optional[int] = None  # last step allowed to be published
+        if self.params['samples']:
+            self.limit = self.k0 + self.params['samples'] - 1
+        self.steps = 0
+        self.resends = 0
+        self.published = False
+        self.future: Optional[Future] = None
+        self.acks: Dict[int, Set[str]] = {}
+        self.sources: Set[str] = set()
+        self._steady = RclClock(clock_type=ClockType.STEADY_TIME)
+        self._sent_ns = 0
+        self._step_msg = Clock()
+        self._step_pub = self.create_publisher(
+            Clock, topics.topic('lockstep_step').name, topics.LOCKSTEP_QOS)
+        self._clock_pub = None
+        if self.params['publish_clock']:
+            self._clock_pub = self.create_publisher(
+                Clock, topics.topic('clock').name, topics.CLOCK_QOS)
+        self._ack_sub = self.create_subscription(
+            TimeReference, topics.topic('lockstep_ack').name, self._on_ack, topics.LOCKSTEP_QOS)
+        timeout = self.params['ack_timeout_s']
+        self._ack_timeout_ns = int(timeout * NS_PER_S)
+        self._watchdog = self.create_timer(
+            min(timeout / 2, 0.5), self._on_watchdog, clock=self._steady)
+
+    @property
+    def done(self) -> bool:
+        """Return True when every allowed step has been acknowledged by all expected nodes."""
+        return self.limit is not None and self.k > self.limit
+
+    def run(self, n: int) -> Future:
+        """
+        Allow ``n`` more steps and publish the next one if the clock is idle.
+
+        Returns a Future completed when the last allowed step has been acknowledged by all.
+        """
+        self.future = Future()
+        if n <= 0 and self.done:
+            self.future.set_result(self.k)
+        if self.limit is None or self.k > self.limit:
+            self.limit = self.k + n - 1
+            if n > 0:
+                self._publish(self.k)
+        else:
+            self.limit += n
+        return self.future
+
+    def start(self) -> None:
+        """Publish the first step (the node executable calls this at start-up)."""
+        if self.limit is None or self.k <= self.limit:
+            self._publish(self.k)
+
+    def _publish(self, k: int) -> None:
+        stamp_of(k, self.ts_ns, self._step_msg.clock)
+        self._step_pub.publish(self._step_msg)
+        if self._clock_pub is not None:
+            self._clock_pub.publish(self._step_msg)
+        self.published = True
+        self._sent_ns = self._steady.now().nanoseconds
+
+    def _complete(self, got: Set[str]) -> bool:
+        if self.expected_names is not None:
+            return self.expected_names <= got
+        return len(got) >= self.expected_count
+
+    def _on_ack(self, msg: TimeReference) -> None:
+        k = (stamp_ns(msg.header.stamp) + self.ts_ns // 2) // self.ts_ns
+        if k != self.k:
+            return  # a re-acknowledgement of a finished step
+        got = self.acks.setdefault(k, set())
+        got.add(msg.source)
+        self.sources.add(msg.source)
+        if not self._complete(got):
+            return
+        del self.acks[k]
+        self.steps += 1
+        self.k = k + 1
+        if self.limit is None or self.k <= self.limit:
+            self._publish(self.k)
+        elif self.future is not None and not self.future.done():
+            self.future.set_result(self.k)
+
+    def missing(self) -> Set[str]:
+        """Return the expected nodes (FQNs, when known) that have not acknowledged the step."""
+        got = self.acks.get(self.k, set())
+        names = self.expected_names if self.expected_names is not None else self.sources
+        return set(names) - got
+
+    def _on_watchdog(self) -> None:
+        if not self.published or self.done:
+            return
+        if self._steady.now().nanoseconds - self._sent_ns > self._ack_timeout_ns:
+            self.resends += 1
+            self._publish(self.k)
+
+
+def spin_until(executor, condition, timeout_s: float, step_s: float = 0.05) -> bool:
+    """
+    Spin ``executor`` until ``condition()`` is true or ``timeout_s`` of wall time passed.
+
+    Always with a finite ``spin_once`` timeout (the EventsExecutor otherwise hangs). Returns
+    the final value of ``condition()``.
+    """
+    steady = RclClock(clock_type=ClockType.STEADY_TIME)
+    end = steady.now().nanoseconds + int(timeout_s * NS_PER_S)
+    while not condition():
+        if steady.now().nanoseconds > end:
+            return bool(condition())
+        executor.spin_once(timeout_sec=step_s)
+    return True
+
+
+def run_lockstep(executor, clock: LockstepClock, samples: int, timeout_s: float) -> bool:
+    """Let ``clock`` run ``samples`` more steps and spin until done (bounded by ``timeout_s``)."""
+    future = clock.run(samples)
+    executor.spin_until_future_complete(future, timeout_sec=timeout_s)
+    return clock.done

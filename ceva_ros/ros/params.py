@@ -1,0 +1,140 @@
+"""
+ROS parameters from :class:`ceva_ros.core.paramspec.ParamSpec`: declared once, checked always.
+
+``descriptor(spec)`` builds the ``rcl_interfaces/ParameterDescriptor`` (type, description with
+the SI unit and range, ``FloatingPointRange`` / ``IntegerRange``, ``read_only``);
+:class:`SpecParameters` declares a node's specs, refuses an out-of-range value at start-up with a
+``ValueError`` naming the parameter and its range, and refuses one at run time through
+``add_on_set_parameters_callback`` (the SetParameters service answers with the same message).
+"""
+
+from typing import Any, Callable, Dict, Iterable, Optional, Set
+
+from ceva_ros.core.paramspec import ParamSpec, spec_table
+from rcl_interfaces.msg import (
+    FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+
+_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL,
+    int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE,
+    str: ParameterType.PARAMETER_STRING,
+    list: ParameterType.PARAMETER_DOUBLE_ARRAY,
+}
+
+
+def descriptor(spec: ParamSpec, read_only: Optional[bool] = None) -> ParameterDescriptor:
+    """
+    Return the ParameterDescriptor of one spec.
+
+    The description carries the SI unit and the allowed range (``ParamSpec.range_text``); a
+    numeric range with both bounds becomes a ``FloatingPointRange`` / ``IntegerRange`` (inclusive;
+    an exclusive bound is enforced by :class:`SpecParameters`' callback and noted in
+    ``additional_constraints``). ``read_only`` overrides ``spec.read_only`` when given.
+    """
+    kind = spec.kind
+    unit = spec.unit if spec.unit else '1'
+    d = ParameterDescriptor(
+        name=spec.name,
+        type=_TYPES[kind],
+        description=f'{spec.description} [{unit}]; allowed {spec.range_text()}',
+        additional_constraints=f'allowed {spec.range_text()}',
+        read_only=spec.read_only if read_only is None else read_only,
+        dynamic_typing=False,
+    )
+    if kind in (float, list) and (spec.low is not None or spec.high is not None):
+        d.floating_point_range = [FloatingPointRange(
+            from_value=-float('inf') if spec.low is None else float(spec.low),
+            to_value=float('inf') if spec.high is None else float(spec.high), step=0.0)]
+    elif kind is int and spec.low is not None and spec.high is not None:
+        lo = int(spec.low) + (1 if spec.low_exclusive else 0)
+        hi = int(spec.high) - (1 if spec.high_exclusive else 0)
+        d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=1)]
+    return d
+
+
+def _ros_value(spec: ParamSpec, value: Any) -> Any:
+    """Convert a spec default to what rclpy expects for the declared type."""
+    if spec.kind is list:
+        return [float(v) for v in value]
+    if spec.kind is float:
+        return float(value)
+    return value
+
+
+class SpecParameters:
+    """
+    Declares ParamSpecs on a node and keeps the checked values.
+
+    ``values`` holds the current value of every declared parameter (as ``ParamSpec.check``
+    returns it). ``on_change(name, value)`` is called after a run-time change was accepted.
+    ``settable`` names the parameters that may change at run time; every other one is declared
+    read-only (a node that cannot apply a change says so instead of ignoring it).
+    """
+
+    def __init__(self, node, specs: Iterable[ParamSpec], settable: Iterable[str] = (),
+                 on_change: Optional[Callable[[str, Any], None]] = None):
+        self.node = node
+        self.specs: Dict[str, ParamSpec] = spec_table(specs)
+        self.settable: Set[str] = set(settable)
+        self.on_change = on_change
+        self.values: Dict[str, Any] = {}
+        self._declaring = True
+        node.add_on_set_parameters_callback(self._check_callback)
+        for spec in self.specs.values():
+            self._declare(spec)
+        self._declaring = False
+        if hasattr(node, 'add_post_set_parameters_callback'):
+            node.add_post_set_parameters_callback(self._post_callback)
+
+    def _declare(self, spec: ParamSpec) -> None:
+        read_only = spec.read_only or spec.name not in self.settable
+        try:
+            param = self.node.declare_parameter(
+                spec.name, _ros_value(spec, spec.default), descriptor(spec, read_only))
+        except (InvalidParameterValueException, InvalidParameterTypeException) as exc:
+            override = getattr(self.node, '_parameter_overrides', {}).get(spec.name)
+            shown = override.value if override is not None else '?'
+            raise ValueError(
+                f'{self.node.get_fully_qualified_name()}: parameter {spec.name}={shown!r} '
+                f'refused: allowed {spec.range_text()} ({exc})') from None
+        self.values[spec.name] = spec.check(_plain(param.value))
+
+    def _check_callback(self, parameters) -> SetParametersResult:
+        for p in parameters:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue
+            try:
+                spec.check(_plain(p.value))
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        return SetParametersResult(successful=True)
+
+    def _post_callback(self, parameters) -> None:
+        if self._declaring:
+            return
+        for p in parameters:
+            spec = self.specs.get(p.name)
+            if spec is None:
+                continue
+            value = spec.check(_plain(p.value))
+            self.values[p.name] = value
+            if self.on_change is not None:
+                self.on_change(p.name, value)
+
+
+def _plain(value: Any) -> Any:
+    """Turn rclpy array values (array.array) into lists for ParamSpec.check."""
+    if hasattr(value, 'tolist') and not isinstance(value, (str, bytes)):
+        return value.tolist()
+    return value
+
+
+def prefixed(specs: Iterable[ParamSpec], prefix: str = '',
+             exclude: Iterable[str] = ()) -> list:
+    """Return copies of ``specs`` named ``prefix + name`` (``laser.x``), minus ``exclude``."""
+    from dataclasses import replace
+    skip = set(exclude)
+    return [replace(s, name=prefix + s.name) for s in specs if s.name not in skip]

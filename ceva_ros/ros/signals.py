@@ -1,0 +1,81 @@
+"""
+Wire <-> core conversions of the graph's signals (the encodings of :mod:`ceva_ros.ros.topics`).
+
+Each ``parse_*`` takes a received message and returns the value a node's core uses, or raises
+:class:`ceva_ros.ros.base_node.InputRefused` (NaN, infinite, out of range, wrong names or array
+length). Sample indices on the wire are wire indices (stamp frame); the receiving node converts
+them to its core's frame.
+"""
+
+import math
+
+from ceva_ros.ros.base_node import finite, InputRefused, joint_values
+from ceva_ros.ros.topics import (
+    B_HAT_CHANNELS, DETECTOR_STATE_CHANNELS, ECU_DESIRED_CHANNELS, VALVE_STATE_CHANNELS)
+
+#: Servo valve command range (V), Table 1 / section 4.2.
+COMMAND_MAX_V = 12.0
+#: Plausible lift range of a message (m): a valve lift outside it is a broken message.
+LIFT_RANGE_M = (-0.01, 0.05)
+#: Plausible damping range (N s/m).
+B_HAT_RANGE = (0.0, 1e5)
+
+
+def parse_command(msg) -> float:
+    """``servo/command``: the command voltage (V), 0..12."""
+    v = joint_values(msg, ('servo_valve',), 'effort')[0]
+    return finite(v, 'servo command', 0.0, COMMAND_MAX_V)
+
+
+def parse_valve_lift(msg) -> float:
+    """``valve/state``: the true lift (m)."""
+    vals = joint_values(msg, VALVE_STATE_CHANNELS, 'position')
+    return finite(vals[0], 'lift', *LIFT_RANGE_M)
+
+
+def parse_laser_lift(msg) -> float:
+    """``laser/lift``: the measured lift (m)."""
+    return finite(joint_values(msg, ('valve',), 'position')[0], 'lift', *LIFT_RANGE_M)
+
+
+def parse_b_hat(msg) -> float:
+    """``identifier/b_hat``: the identified damping b_hat (N s/m, eqs 6-12)."""
+    vals = joint_values(msg, B_HAT_CHANNELS, 'position')
+    return finite(vals[0], 'b_hat', *B_HAT_RANGE)
+
+
+def _count(x: float, what: str) -> int:
+    if x < 0 or x != math.floor(x) or x > 2 ** 53:
+        raise InputRefused(f'{what} not a count')
+    return int(x)
+
+
+def parse_detector_state(msg):
+    """``<kind>_detector/state``: a :class:`ceva_ros.core.sensors.DetectorOutput`."""
+    from ceva_ros.core.sensors import DetectorOutput
+    contact, elapsed, count, missed, event = joint_values(msg, DETECTOR_STATE_CHANNELS)
+    count = _count(count, 'count')
+    missed = _count(missed, 'missed')
+    finite(elapsed, 'elapsed_s', 0.0, 10.0)
+    if contact not in (0.0, 1.0) or event not in (0.0, 1.0):
+        raise InputRefused('flag not 0/1')
+    return DetectorOutput(contact=contact == 1.0, event=event == 1.0,
+                          elapsed_s=elapsed if count > 0 else math.nan, count=count,
+                          missed=missed)
+
+
+def parse_ecu_desired(msg) -> tuple:
+    """
+    ``ecu/desired``: the values by channel name, wire sample indices as ints.
+
+    Returns ``(preview_on, preview_samples, cycle_index, open_cmd, close_cmd, open_event,
+    close_event, rpm)``; the controller node rebuilds an ``EcuOutput`` in its core's frame.
+    """
+    v, lead, cycle, ocmd, ccmd, oev, cev, rpm = joint_values(msg, ECU_DESIRED_CHANNELS)
+    finite(v, 'v_desired_preview', 0.0, COMMAND_MAX_V)
+    ints = [_count(x, name) for x, name in (
+        (lead, 'preview_samples'), (cycle, 'cycle_index'), (ocmd, 'open_command_sample'),
+        (ccmd, 'close_command_sample'), (oev, 'desired_open_sample'),
+        (cev, 'desired_close_sample'))]
+    finite(rpm, 'rpm', 1e-6, 1e6)
+    return (v > 0.5 * COMMAND_MAX_V,) + tuple(ints) + (rpm,)
