@@ -12,8 +12,8 @@ import signal
 import subprocess
 import sys
 
-from ceva_ros.recording.bagtools import read_metadata, repair_bag, scan_mcap
 from ceva_ros.recording.bagio import typestore
+from ceva_ros.recording.bagtools import read_metadata, repair_bag, scan_mcap
 from ceva_ros.recording.msgconv import msg_to_dict
 from ceva_ros.recording.process import RecorderProcess
 from ceva_ros.recording.synthetic import (
