@@ -16,6 +16,8 @@ SUBCOMMAND_MODULES = (
     'ceva_ros.commands.record',
     'ceva_ros.commands.bag',
     'ceva_ros.commands.topics',
+    'ceva_ros.commands.plot',
+    'ceva_ros.commands.export',
 )
 
 

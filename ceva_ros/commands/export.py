@@ -1,0 +1,113 @@
+"""
+``ceva-bench export BAG --csv DIR``: one CSV file per topic, message fields flattened.
+
+Columns: ``timestamp`` (bag receive time, ns), then every field of the message flattened
+(``header.stamp.sec``, ``name[0]``, ``position[0]``, ...). A file is named after its topic
+(``/valve/state`` -> ``valve__state.csv``). Long exports report progress on stderr.
+"""
+
+import csv
+from pathlib import Path
+import sys
+import time
+
+
+def csv_name(topic):
+    """Return the CSV file name of a topic (``/a/b`` -> ``a__b.csv``)."""
+    return topic.strip('/').replace('/', '__') + '.csv'
+
+
+def export_csv(bag_dir, out_dir, topics=None, progress=None):
+    """
+    Write one CSV per topic of ``bag_dir`` into ``out_dir``; return ``{topic: rows}``.
+
+    ``progress(done, total)`` is called about once a second.
+    """
+    from ceva_ros.recording.msgconv import csv_cell, flatten
+    from ceva_ros.recording.reading import decode, open_any
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    reader = open_any(bag_dir)
+    files, writers, headers, ragged, counts = {}, {}, {}, {}, {}
+    try:
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        total = sum(c.msgcount for c in conns)
+        done = 0
+        last = time.monotonic()
+        for conn, stamp, data in reader.messages(connections=conns):
+            row = [('timestamp', stamp)] + flatten(decode(reader, data, conn.msgtype))
+            topic = conn.topic
+            if topic not in writers:
+                f = open(out_dir / csv_name(topic), 'w', newline='')
+                files[topic] = f
+                writers[topic] = csv.writer(f)
+                headers[topic] = [c for c, _ in row]
+                writers[topic].writerow(headers[topic])
+                counts[topic] = 0
+            if topic in ragged or [c for c, _ in row] != headers[topic]:
+                ragged.setdefault(topic, []).append(dict(row))
+            else:
+                writers[topic].writerow([csv_cell(v) for _, v in row])
+            counts[topic] += 1
+            done += 1
+            if progress is not None and time.monotonic() - last >= 1.0:
+                last = time.monotonic()
+                progress(done, total)
+        if progress is not None:
+            progress(done, total)
+    finally:
+        reader.close()
+        for f in files.values():
+            f.close()
+    for topic, extra in ragged.items():
+        _rewrite_ragged(out_dir / csv_name(topic), headers[topic], extra)
+    return counts
+
+
+def _rewrite_ragged(path, header, extra):
+    """Rewrite a CSV whose later messages had other fields (sequence lengths changed)."""
+    from ceva_ros.recording.msgconv import csv_cell
+    with open(path, newline='') as f:
+        rows = list(csv.DictReader(f))
+    columns = list(header)
+    for row in extra:
+        for c in row:
+            if c not in columns:
+                columns.append(c)
+    with open(path, 'w', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=columns, restval='')
+        w.writeheader()
+        w.writerows(rows)
+        w.writerows({k: csv_cell(v) for k, v in row.items()} for row in extra)
+
+
+def _run(args):
+    from ceva_ros.recording.bagio import BagError
+
+    def progress(done, total):
+        pct = 100.0 * done / total if total else 100.0
+        print(f'export: {pct:5.1f} % ({done}/{total} messages)', file=sys.stderr, flush=True)
+
+    try:
+        counts = export_csv(args.bag, args.csv, topics=args.topic or None,
+                            progress=None if args.quiet else progress)
+    except BagError as exc:
+        print(f'ceva-bench export: error: {exc}', file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f'ceva-bench export: error: cannot write {args.csv}: {exc.strerror or exc}',
+              file=sys.stderr)
+        return 1
+    for topic in sorted(counts):
+        print(f'{Path(args.csv) / csv_name(topic)}: {counts[topic]} rows')
+    return 0
+
+
+def add_parser(sub):
+    """Register the subcommand."""
+    p = sub.add_parser('export', help='export a bag to one CSV file per topic')
+    p.add_argument('bag', help='bag directory')
+    p.add_argument('--csv', required=True, metavar='DIR', help='directory for the CSV files')
+    p.add_argument('--topic', action='append', help='export only this topic (repeatable)')
+    p.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    p.set_defaults(func=_run)

@@ -1,0 +1,219 @@
+"""
+``ceva-bench plot BAG --out FILE.png``: the paper's Figure 13/14 view of a recorded run.
+
+Top: valve lift (a) and velocity (b) of every engine cycle overlaid, time measured from the
+cycle's rising servo command edge (``servo/command`` effort[0] crossing 6 V upwards), from
+``valve/state`` (position / velocity of channel ``valve``), with the desired events marked
+(``ecu/desired`` channels ``desired_open_sample`` / ``desired_close_sample``; without that topic,
+Table 1's desired opening time 6 ms after the opening edge and closing time 5 ms after the
+closing edge). Below, per cycle: timing error E_timing of eq (15) (``controller/status``
+``e_timing_open_s`` / ``e_timing_close_s``), the compensation factor K (Table 2) and the
+identified damping b_hat (``identifier/b_hat``). ``--compare BAG2`` overlays a second bag (for
+example -3 degC against 40 degC, or open loop against the controller). Missing topics leave
+their panel with a note instead of failing.
+"""
+
+import sys
+
+COMMAND_ON_V = 6.0           # servo command "on" threshold [V] (12 V pulse, paper Fig. 13)
+TABLE1_OPEN_S = 6e-3         # Table 1: desired valve opening time [s]
+TABLE1_CLOSE_S = 5e-3        # Table 1: desired valve closing time [s]
+
+SUFFIXES = {'state': 'valve/state', 'command': 'servo/command', 'status': 'controller/status',
+            'b_hat': 'identifier/b_hat', 'desired': 'ecu/desired'}
+
+
+def _stamp(d, log_ns):
+    h = d.get('header', {}).get('stamp', {})
+    t = h.get('sec', 0) + h.get('nanosec', 0) * 1e-9
+    return t if t > 0 else log_ns * 1e-9
+
+
+def _channel(d, name, field='position', default_index=0):
+    names = d.get('name') or []
+    values = d.get(field) or []
+    idx = names.index(name) if name in names else (default_index if default_index is not None
+                                                   else None)
+    if idx is None or idx >= len(values):
+        return None
+    return values[idx]
+
+
+def load_run(bag):
+    """
+    Read the signals of one run from a bag into arrays and per-cycle lists.
+
+    Returns a dict: ``t``, ``lift``, ``velocity`` (valve/state), ``edges`` (rising command
+    edge times), ``falls`` (falling edges), ``cycles`` (list of (t_rel_ms, lift_mm, vel_m_s)),
+    ``desired`` (list of (open_ms, close_ms) relative to each cycle), ``per_cycle`` (dict of
+    name -> list over cycles) and ``missing`` (suffixes absent from the bag).
+    """
+    import numpy as np
+    from ceva_ros.recording.reading import find_topic, read_topics, topic_names
+    names = topic_names(bag)
+    topics = {k: find_topic(names, s) for k, s in SUFFIXES.items()}
+    data = read_topics(bag, [t for t in topics.values() if t])
+    get = {k: (data[t] if t else []) for k, t in topics.items()}
+    run = {'missing': [SUFFIXES[k] for k, t in topics.items() if not t or not data[t]],
+           'topics': topics}
+
+    state = get['state']
+    t = np.array([_stamp(d, ns) for ns, d in state])
+    lift = np.array([_channel(d, 'valve') or 0.0 for _, d in state])
+    vel = np.array([_channel(d, 'valve', 'velocity') or 0.0 for _, d in state])
+    run.update(t=t, lift=lift, velocity=vel)
+    ts = float(np.median(np.diff(t))) if len(t) > 2 else 1e-3
+    run['Ts'] = ts if ts > 0 else 1e-3
+
+    cmd = get['command']
+    ct = np.array([_stamp(d, ns) for ns, d in cmd])
+    cv = np.array([(d.get('effort') or [0.0])[0] for _, d in cmd])
+    on = cv > COMMAND_ON_V
+    rises = ct[1:][on[1:] & ~on[:-1]] if len(ct) > 1 else np.array([])
+    falls = ct[1:][~on[1:] & on[:-1]] if len(ct) > 1 else np.array([])
+    if len(rises) == 0 and len(t):
+        rises = np.array([t[0]])
+    run.update(edges=rises, falls=falls)
+
+    bounds = list(rises) + [np.inf]
+    cycles = []
+    for i in range(len(rises)):
+        sel = (t >= bounds[i]) & (t < bounds[i + 1])
+        cycles.append(((t[sel] - bounds[i]) * 1e3, lift[sel] * 1e3, vel[sel]))
+    run['cycles'] = cycles
+
+    desired = []
+    des = get['desired']
+    dt = np.array([_stamp(d, ns) for ns, d in des])
+    for i, t0 in enumerate(rises):
+        if len(des):
+            j = int(np.searchsorted(dt, t0, side='right')) - 1
+            d = des[max(j, 0)][1]
+            o = _channel(d, 'desired_open_sample', default_index=None)
+            c = _channel(d, 'desired_close_sample', default_index=None)
+            desired.append((None if o is None else (o * run['Ts'] - t0) * 1e3,
+                            None if c is None else (c * run['Ts'] - t0) * 1e3))
+        else:
+            nxt = falls[falls > t0]
+            close = (nxt[0] - t0 + TABLE1_CLOSE_S) * 1e3 if len(nxt) else None
+            desired.append((TABLE1_OPEN_S * 1e3, close))
+    run['desired'] = desired
+    run['desired_source'] = 'ecu/desired' if len(des) else 'Table 1'
+
+    per_cycle = {}
+
+    def last_in_cycle(series, key, value_of):
+        st = np.array([_stamp(d, ns) for ns, d in series])
+        values = []
+        for i in range(len(rises)):
+            sel = np.nonzero((st >= bounds[i]) & (st < bounds[i + 1]))[0]
+            values.append(value_of(series[sel[-1]][1]) if len(sel) else np.nan)
+        per_cycle[key] = np.array([np.nan if v is None else v for v in values], dtype=float)
+
+    status = get['status']
+    for key in ('e_timing_open_s', 'e_timing_close_s', 'K'):
+        last_in_cycle(status, key, lambda d, k=key: _channel(d, k, default_index=None))
+    last_in_cycle(get['b_hat'], 'b_hat', lambda d: _channel(d, 'b_hat'))
+    run['per_cycle'] = per_cycle
+    return run
+
+
+def plot_runs(bags, out, labels=None, max_cycles=60, title=None):
+    """Draw the Figure 13/14 view of one bag, or two overlaid (``--compare``); save to ``out``."""
+    import matplotlib
+    matplotlib.use('Agg')
+    from matplotlib import pyplot as plt
+    import numpy as np
+    runs = [load_run(b) for b in bags]
+    labels = labels or [str(b).rstrip('/').split('/')[-1] for b in bags]
+    fig = plt.figure(figsize=(10, 11), constrained_layout=True)
+    grid = fig.add_gridspec(5, 1, height_ratios=[3, 3, 1.5, 1.2, 1.5])
+    ax_lift, ax_vel = fig.add_subplot(grid[0]), fig.add_subplot(grid[1])
+    ax_err, ax_k, ax_b = (fig.add_subplot(grid[i]) for i in (2, 3, 4))
+    colors = ['tab:blue', 'tab:red']
+    for r, (run, label) in enumerate(zip(runs, labels)):
+        cycles = run['cycles']
+        keep = range(len(cycles))
+        if len(cycles) > max_cycles:
+            keep = np.linspace(0, len(cycles) - 1, max_cycles).round().astype(int)
+        cmap = plt.get_cmap('viridis')
+        for n, i in enumerate(keep):
+            tr, lf, vl = cycles[i]
+            color = cmap(n / max(1, len(keep) - 1)) if len(runs) == 1 else colors[r]
+            lab = label if n == 0 else None
+            ax_lift.plot(tr, lf, color=color, lw=0.8, alpha=0.8, label=lab)
+            ax_vel.plot(tr, vl, color=color, lw=0.8, alpha=0.8, label=lab)
+        opens = [d[0] for d in run['desired'] if d[0] is not None]
+        closes = [d[1] for d in run['desired'] if d[1] is not None]
+        style = {'color': 'k' if len(runs) == 1 else colors[r], 'ls': '--', 'lw': 1.0}
+        for ax in (ax_lift, ax_vel):
+            if opens:
+                ax.axvline(float(np.median(opens)), **style,
+                           label=f'desired open ({run["desired_source"]})' if ax is ax_lift
+                           else None)
+            if closes:
+                ax.axvline(float(np.median(closes)), **{**style, 'ls': ':'},
+                           label=f'desired close ({run["desired_source"]})' if ax is ax_lift
+                           else None)
+        pc = run['per_cycle']
+        x = np.arange(len(cycles))
+        c = colors[r]
+        ax_err.plot(x, pc['e_timing_open_s'] * 1e3, 'o-', ms=2, color=c, label=f'{label} open')
+        ax_err.plot(x, pc['e_timing_close_s'] * 1e3, 's--', ms=2, color=c,
+                    label=f'{label} close', alpha=0.7)
+        ax_k.step(x, pc['K'], where='post', color=c, label=label)
+        ax_b.plot(x, pc['b_hat'], '.-', ms=2, color=c, label=label)
+        for ax, key in ((ax_lift, 'valve/state'), (ax_vel, 'valve/state'),
+                        (ax_err, 'controller/status'), (ax_k, 'controller/status'),
+                        (ax_b, 'identifier/b_hat')):
+            if key in run['missing']:
+                ax.text(0.02, 0.85 - 0.12 * r, f'{label}: no {key} in bag', color=c,
+                        transform=ax.transAxes, fontsize=8)
+    ax_lift.set_ylabel('lift [mm]')
+    ax_lift.set_title(title or ('Valve position per engine cycle (Fig. 13a/14a)'
+                                + (': ' + ' vs '.join(labels) if len(runs) > 1 else '')))
+    ax_vel.set_ylabel('velocity [m/s]')
+    ax_vel.set_xlabel('time from opening command edge [ms]')
+    ax_err.set_ylabel('E_timing [ms]')
+    ax_k.set_ylabel('K')
+    ax_b.set_ylabel('b_hat [N s/m]')
+    ax_b.set_xlabel('engine cycle')
+    from matplotlib.ticker import MaxNLocator
+    for ax in (ax_err, ax_k, ax_b):
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+    for ax in (ax_lift, ax_vel, ax_err, ax_k, ax_b):
+        ax.grid(True, alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7, loc='upper right')
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return runs
+
+
+def _run(args):
+    from ceva_ros.recording.bagio import BagError
+    bags = [args.bag] + ([args.compare] if args.compare else [])
+    labels = args.labels.split(',') if args.labels else None
+    try:
+        runs = plot_runs(bags, args.out, labels=labels, max_cycles=args.max_cycles,
+                         title=args.title)
+    except BagError as exc:
+        print(f'ceva-bench plot: error: {exc}', file=sys.stderr)
+        return 1
+    for bag, run in zip(bags, runs):
+        note = f'; missing: {", ".join(run["missing"])}' if run['missing'] else ''
+        print(f'{bag}: {len(run["cycles"])} cycles{note}')
+    print(f'wrote {args.out}')
+    return 0
+
+
+def add_parser(sub):
+    """Register the subcommand."""
+    p = sub.add_parser('plot', help='Figure 13/14 view of a bag (lift, velocity, E_timing, K)')
+    p.add_argument('bag', help='bag directory')
+    p.add_argument('--out', required=True, help='image file to write (PNG, SVG, PDF)')
+    p.add_argument('--compare', metavar='BAG2', help='overlay a second bag')
+    p.add_argument('--labels', help='comma-separated legend labels of the bags')
+    p.add_argument('--title', help='title of the top panel')
+    p.add_argument('--max-cycles', type=int, default=60, help='cycles drawn at most per bag')
+    p.set_defaults(func=_run)
