@@ -92,7 +92,7 @@ def run_topics(args, out=None):
                     cls, name, lambda _d, s=stamps[name]: s.append(time.monotonic()), qos,
                     raw=True))
             # Wait (bounded) for the first message on each measured topic, then the window.
-            _spin_until(executor, min(args.discovery, 5.0),
+            _spin_until(executor, min(args.discovery, 1.0),
                         lambda: all(stamps[n] for n in stamps))
             for s in stamps.values():
                 s.clear()
