@@ -4,7 +4,7 @@ Lockstep clock: every sample completed by every node before the next begins.
 Protocol (topics in :mod:`ceva_ros.ros.topics`):
 
 1. The clock publishes step ``k`` on ``/lockstep/step`` (``rosgraph_msgs/Clock``, reliable,
-   keep_last 1000, transient_local) and the same time on ``/clock`` (best effort, for
+   keep_last 1000, volatile) and the same time on ``/clock`` (best effort, for
    ``use_sim_time``; it may be dropped, nothing depends on it).
 2. A node in lockstep (``lockstep:=true``) queues step ``k``; it runs it once every input topic
    has delivered its message stamped ``k - 1`` (the first step needs none), so tick ``k`` uses
@@ -12,12 +12,15 @@ Protocol (topics in :mod:`ceva_ros.ros.topics`):
    outputs stamped ``k`` and then acknowledges on ``/lockstep/ack`` (``sensor_msgs/
    TimeReference``: header.stamp = ``k * Ts``, source = node FQN).
 3. When every expected node has acknowledged ``k``, the clock publishes ``k + 1``.
-4. If the acknowledgements of ``k`` do not all arrive within ``ack_timeout_s``, the clock
-   re-sends step ``k``; a node that has done ``k`` already re-acknowledges it and does nothing
-   else, so a lost message delays the graph but never changes its results.
+4. If the acknowledgements of ``k`` do not all arrive within ``ack_timeout_s`` (0.1 s while no
+   acknowledgement at all has arrived yet: discovery), the clock re-sends step ``k``; a node that
+   has done ``k`` already re-acknowledges it and does nothing else, so a lost message delays
+   the graph but never changes its results.
 
-Signals and lockstep topics are transient_local, so a node or clock that matched late still
-receives the first samples: no result depends on how fast discovery was.
+The 1 kHz signals are transient_local (lockstep subscribers too), so a subscriber that matched
+late still receives the first samples: no result depends on how fast discovery was. The step
+and ack topics are volatile, so a stale clock or node of another run cannot replay history into
+this one (still: one lockstep graph per ROS domain).
 """
 
 from typing import Dict, Iterable, Optional, Set, Union
@@ -95,7 +98,7 @@ class LockstepClock(Node):
         timeout = self.params['ack_timeout_s']
         self._ack_timeout_ns = int(timeout * NS_PER_S)
         self._watchdog = self.create_timer(
-            min(timeout / 2, 0.5), self._on_watchdog, clock=self._steady)
+            min(timeout / 2, 0.05), self._on_watchdog, clock=self._steady)
 
     @property
     def done(self) -> bool:
@@ -163,7 +166,10 @@ class LockstepClock(Node):
     def _on_watchdog(self) -> None:
         if not self.published or self.done:
             return
-        if self._steady.now().nanoseconds - self._sent_ns > self._ack_timeout_ns:
+        timeout = self._ack_timeout_ns
+        if not self.sources:
+            timeout = min(timeout, NS_PER_S // 10)
+        if self._steady.now().nanoseconds - self._sent_ns > timeout:
             self.resends += 1
             self._publish(self.k)
 

@@ -52,11 +52,12 @@ CLOCK_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
-#: Lockstep step and acknowledgement: reliable, keep_last(1000), transient_local (a node or
-#: clock that matched late still receives every step / ack).
+#: Lockstep step and acknowledgement: reliable, keep_last(1000), volatile. Volatile on purpose:
+#: a stale clock or node of an earlier run must not replay its steps or acks into a new run; a
+#: step or ack lost to late discovery is recovered by the clock's re-send on ack timeout.
 LOCKSTEP_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1000,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 
 @dataclass(frozen=True)
@@ -216,7 +217,7 @@ def markdown_table() -> str:
         'event': 'reliable, keep_last 100, volatile',
         'diagnostics': 'reliable, keep_last 10, volatile',
         'clock': 'best_effort, keep_last 1, volatile',
-        'lockstep': 'reliable, keep_last 1000, transient_local',
+        'lockstep': 'reliable, keep_last 1000, volatile',
     }
     for t in _TOPICS:
         mod = t.msg_type.__module__.split('.')[0]

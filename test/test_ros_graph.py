@@ -1,0 +1,132 @@
+"""
+The full node graph of one or two valves in one process, in lockstep.
+
+Checks that (a) every sample of the graph equals an independent loop over the pure cores wired
+with the architecture's one-sample delays (tick k uses exactly the outputs of sample k - 1),
+(b) two runs are identical, (c) two valves in two namespaces driven by one clock do not
+cross-talk. Private Context, one EventsExecutor, bounded waits only.
+"""
+
+import math
+
+from ceva_ros.core.controller import ControllerConfig, TimingController
+from ceva_ros.core.ecu import EcuConfig, EcuTimingGenerator
+from ceva_ros.core.identifier import DampingIdentifier, IdentifierConfig
+from ceva_ros.core.plant import CevaPlant, PlantParams
+from ceva_ros.core.sensors import (
+    DetectorConfig, EventDetector, is_command_on, LaserConfig, LaserSensor)
+from ceva_ros.ros import topics
+from ceva_ros.ros.base_node import NS_PER_S, stamp_ns
+from ceva_ros.ros.graph import build_valve
+from ceva_ros.ros.lockstep import LockstepClock, run_lockstep, spin_until
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+
+TS = 1e-3
+SAMPLES = 450
+WATCHED = ('servo_command', 'valve_state', 'b_hat', 'controller_status')
+
+
+def reference(samples, oil_temp_c, mode):
+    """Run the bench loop over the cores: each block at k sees the outputs of k - 1."""
+    ecu = EcuTimingGenerator(EcuConfig(sample_time_s=TS))
+    ctrl = TimingController(ControllerConfig(mode=mode, sample_time_s=TS))
+    plant = CevaPlant(PlantParams(), oil_temp_c=oil_temp_c)
+    laser = LaserSensor(LaserConfig())
+    d_open = EventDetector(DetectorConfig(kind='open'))
+    d_close = EventDetector(DetectorConfig(kind='close'))
+    ident = DampingIdentifier(IdentifierConfig())
+    prev = {'ecu': None, 'open': None, 'close': None, 'b_hat': math.nan, 'cmd': 0.0,
+            'lift': 0.0, 'laser': 0.0}
+    rows = []
+    for k in range(samples):
+        t = k * TS
+        e = ecu.update(t, TS)
+        c = ctrl.update(t, TS, prev['ecu'], prev['open'], prev['close'], prev['b_hat'])
+        lift = 0.0 if k == 0 else plant.update(t - TS, TS, prev['cmd']).lift_m
+        meas = laser.update(t, TS, lift)
+        on = is_command_on(prev['cmd'])
+        do = d_open.update(t, TS, prev['lift'], on)
+        dc = d_close.update(t, TS, prev['lift'], on)
+        b = ident.update(t, TS, prev['laser'], on).b_hat
+        prev = {'ecu': e, 'open': do, 'close': dc, 'b_hat': b, 'cmd': c.command_v,
+                'lift': lift, 'laser': meas}
+        rows.append((c.command_v, lift, b, float(c.k)))
+    return rows
+
+
+class Collector(Node):
+    """Records the watched topics of one namespace by sample index."""
+
+    def __init__(self, context, namespace):
+        super().__init__('collector', context=context, namespace=namespace)
+        self.data = {key: {} for key in WATCHED}
+        self.subs = []
+        for key in WATCHED:
+            t = topics.topic(key)
+            self.subs.append(self.create_subscription(
+                t.msg_type, t.name, lambda m, key=key: self._on(key, m), t.sub_qos(True)))
+
+    def _on(self, key, msg):
+        k = stamp_ns(msg.header.stamp) * 1000 // NS_PER_S
+        value = msg.effort[0] if key == 'servo_command' else msg.position[0]
+        self.data[key][k] = value
+
+    def complete(self, n):
+        return all(len(d) >= n for d in self.data.values())
+
+    def rows(self, n):
+        d = self.data
+        return [(d['servo_command'][k], d['valve_state'][k], d['b_hat'][k],
+                 d['controller_status'][k]) for k in range(n)]
+
+
+def run_graph(valves, samples=SAMPLES):
+    """Run ``valves`` = {namespace: (oil_temp_c, mode)} in lockstep; return rows per namespace."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    nodes, extra = [], []
+    ex = EventsExecutor(context=ctx)
+    try:
+        collectors = {}
+        for ns, (temp, mode) in valves.items():
+            nodes += build_valve(ctx, ns, {'*': {'lockstep': True},
+                                           'plant_emulator': {'oil_temp_c': temp},
+                                           'timing_controller': {'mode': mode}})
+            collectors[ns] = Collector(ctx, ns)
+            extra.append(collectors[ns])
+        clock = LockstepClock(context=ctx, expected=[n.fqn for n in nodes])
+        extra.append(clock)
+        for n in nodes + extra:
+            ex.add_node(n)
+        assert spin_until(ex, lambda: all(
+            s.get_publisher_count() >= 1 for c in collectors.values() for s in c.subs), 10.0)
+        assert run_lockstep(ex, clock, samples, 120.0), f'stalled, missing {clock.missing()}'
+        assert spin_until(ex, lambda: all(c.complete(samples) for c in collectors.values()), 10.0)
+        for n in nodes:
+            assert n.ticks == samples and n.refused_total() == 0 and not n.faults, n.fqn
+        return {ns: c.rows(samples) for ns, c in collectors.items()}
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for n in nodes + extra:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def test_lockstep_equals_core_loop_and_repeats():
+    ref = reference(SAMPLES, -3.0, 'paper-sensorless')
+    first = run_graph({'/v': (-3.0, 'paper-sensorless')})['/v']
+    assert first == ref  # exact, sample by sample
+    assert any(r[0] > 0 for r in ref) and max(r[1] for r in ref) > 6e-3  # the valve moved
+    assert max(r[3] for r in ref) > 0  # the controller advanced the command (K > 0)
+    second = run_graph({'/v': (-3.0, 'paper-sensorless')})['/v']
+    assert second == first
+
+
+def test_two_valves_in_two_namespaces_do_not_cross_talk():
+    valves = {'/cyl1/intake': (40.0, 'open-loop'), '/cyl1/exhaust': (-3.0, 'paper-sensorless')}
+    rows = run_graph(valves)
+    for ns, (temp, mode) in valves.items():
+        assert rows[ns] == reference(SAMPLES, temp, mode), ns
+    assert rows['/cyl1/intake'] != rows['/cyl1/exhaust']

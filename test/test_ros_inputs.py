@@ -1,0 +1,125 @@
+"""
+Input validation, /diagnostics and the plant's servo de-energising, in real time.
+
+One private Context and one EventsExecutor per test; every wait is a bounded spin until a
+condition holds (no sleeps).
+"""
+
+import math
+
+from ceva_ros.nodes.plant_emulator import PlantEmulatorNode
+from ceva_ros.ros import topics
+from ceva_ros.ros.base_node import stamp_of
+from ceva_ros.ros.lockstep import spin_until
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+import pytest
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+
+TS_NS = 1_000_000
+
+
+@pytest.fixture
+def graph():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    nodes = []
+    ex = EventsExecutor(context=ctx)
+    try:
+        yield ctx, ex, nodes
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+class Bench(Node):
+    """The test's side of the wires: publishes servo/command, listens to the plant."""
+
+    def __init__(self, context):
+        super().__init__('test_bench', context=context)
+        t = topics.topic('servo_command')
+        self.pub = self.create_publisher(t.msg_type, t.name, t.pub_qos)
+        self.diag = []
+        self.lift = []
+        self.create_subscription(DiagnosticArray, '/diagnostics', self.diag.append,
+                                 topics.DIAGNOSTICS_QOS)
+        v = topics.topic('valve_state')
+        self.create_subscription(v.msg_type, v.name, lambda m: self.lift.append(m.position[0]),
+                                 v.sub_qos())
+        self.volts = None
+        self.timer = self.create_timer(1e-3, self._tick)
+
+    def command(self, volts, names=('servo_valve',), effort=None):
+        msg = JointState(name=list(names), effort=[volts] if effort is None else effort)
+        now = self.get_clock().now().nanoseconds
+        stamp_of((now + TS_NS // 2) // TS_NS, TS_NS, msg.header.stamp)
+        self.pub.publish(msg)
+
+    def _tick(self):
+        if self.volts is not None:
+            self.command(self.volts)
+
+    def plant_status(self, fqn='/plant_emulator'):
+        for arr in reversed(self.diag):
+            for st in arr.status:
+                if st.name == fqn:
+                    return st, {kv.key: kv.value for kv in st.values}
+        return None, {}
+
+
+def make(ctx, ex, nodes):
+    plant = PlantEmulatorNode(context=ctx, parameter_overrides=[
+        Parameter('diagnostics_period_s', value=0.1), Parameter('input_timeout_s', value=0.02)])
+    bench = Bench(ctx)
+    nodes.extend([plant, bench])
+    ex.add_node(plant)
+    ex.add_node(bench)
+    assert spin_until(ex, lambda: plant.command.subscription.get_publisher_count() > 0, 10.0)
+    return plant, bench
+
+
+def test_bad_messages_refused_counted_and_reported(graph):
+    ctx, ex, nodes = graph
+    plant, bench = make(ctx, ex, nodes)
+    bad = [{'volts': math.nan}, {'volts': math.inf}, {'volts': 13.0},
+           {'volts': 0.0, 'effort': [1.0, 2.0]}, {'volts': 0.0, 'names': ('other',)},
+           {'volts': -1.0}]
+    for b in bad:
+        bench.command(**b)
+    assert spin_until(ex, lambda: plant.refused_total() >= len(bad), 10.0)
+    assert plant.refused_total() == len(bad)
+    reasons = plant.command.refused
+    assert reasons['non-finite value'] == 2
+    assert reasons['servo command out of range'] == 2
+    assert reasons['wrong length'] == 1 and reasons['wrong names'] == 1
+    ticks = plant.ticks
+    assert spin_until(ex, lambda: bench.plant_status()[1].get('inputs_refused') == '6', 10.0)
+    st, values = bench.plant_status()
+    assert st.level == DiagnosticStatus.WARN and values['refused servo/command: wrong length'] == '1'
+    assert float(values['achieved_rate_hz']) > 0.0
+    assert plant.ticks > ticks and plant.tick_errors == 0  # still running
+    assert plant.command.value == 0.0  # the last good value (the default)
+
+
+def test_plant_deenergises_when_commands_stop(graph):
+    ctx, ex, nodes = graph
+    plant, bench = make(ctx, ex, nodes)
+    bench.volts = 12.0
+    assert spin_until(ex, lambda: plant.state_out.position[0] > 6e-3, 10.0), 'valve never opened'
+    assert not plant.deenergised and not plant.faults
+    bench.volts = None  # the controller dies
+    assert spin_until(ex, lambda: plant.deenergised, 5.0)
+    assert 'servo_command_lost' in plant.faults
+    assert spin_until(ex, lambda: plant.state_out.position[0] < 0.05e-3, 5.0), 'not closed'
+    assert spin_until(ex, lambda: 'servo_command_lost' in bench.plant_status()[1].get(
+        'faults', ''), 5.0)
+    st, values = bench.plant_status()
+    assert st.level == DiagnosticStatus.ERROR and values['servo_deenergised'] == 'true'
+    assert int(values['inputs_stale']) >= 1
+    bench.volts = 0.0  # commands again: the fault clears
+    assert spin_until(ex, lambda: not plant.faults, 5.0)
