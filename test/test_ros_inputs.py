@@ -100,7 +100,8 @@ def test_bad_messages_refused_counted_and_reported(graph):
     ticks = plant.ticks
     assert spin_until(ex, lambda: bench.plant_status()[1].get('inputs_refused') == '6', 10.0)
     st, values = bench.plant_status()
-    assert st.level == DiagnosticStatus.WARN and values['refused servo/command: wrong length'] == '1'
+    assert st.level == DiagnosticStatus.WARN
+    assert values['refused servo/command: wrong length'] == '1'
     assert float(values['achieved_rate_hz']) > 0.0
     assert plant.ticks > ticks and plant.tick_errors == 0  # still running
     assert plant.command.value == 0.0  # the last good value (the default)

@@ -44,7 +44,8 @@ def test_plant_descriptors(context):
     node = PlantEmulatorNode(context=context)
     try:
         ts, temp, supply = node.describe_parameters(['Ts', 'oil_temp_c', 'supply_pressure_pa'])
-        assert ts.read_only and ts.type == ParameterType.PARAMETER_DOUBLE and '[s]' in ts.description
+        assert ts.read_only and ts.type == ParameterType.PARAMETER_DOUBLE
+        assert '[s]' in ts.description
         assert not temp.read_only and '[degC]' in temp.description
         assert temp.floating_point_range[0].from_value == -20.0
         assert temp.floating_point_range[0].to_value == 100.0
