@@ -24,6 +24,15 @@ _TYPES = {
 }
 
 
+def range_text(spec: ParamSpec) -> str:
+    """Return the allowed values of a spec as text (``ParamSpec.range_text`` for numbers)."""
+    if spec.kind is bool:
+        return 'true or false'
+    if spec.kind is str and spec.choices is None:
+        return 'any text'
+    return spec.range_text()
+
+
 def descriptor(spec: ParamSpec, read_only: Optional[bool] = None) -> ParameterDescriptor:
     """
     Return the ParameterDescriptor of one spec.
@@ -38,8 +47,8 @@ def descriptor(spec: ParamSpec, read_only: Optional[bool] = None) -> ParameterDe
     d = ParameterDescriptor(
         name=spec.name,
         type=_TYPES[kind],
-        description=f'{spec.description} [{unit}]; allowed {spec.range_text()}',
-        additional_constraints=f'allowed {spec.range_text()}',
+        description=f'{spec.description} [{unit}]; allowed {range_text(spec)}',
+        additional_constraints=f'allowed {range_text(spec)}',
         read_only=spec.read_only if read_only is None else read_only,
         dynamic_typing=False,
     )
@@ -138,3 +147,48 @@ def prefixed(specs: Iterable[ParamSpec], prefix: str = '',
     from dataclasses import replace
     skip = set(exclude)
     return [replace(s, name=prefix + s.name) for s in specs if s.name not in skip]
+
+
+def params_yaml(node_doc: str, specs: Iterable[ParamSpec]) -> str:
+    """
+    Return a ``--params-file`` YAML of ``specs`` at their defaults, one comment per parameter.
+
+    Keyed ``/**:`` so that it still applies after ``-r __node:=...`` or ``-r __ns:=...``.
+    Dotted names (``laser.noise_std_m``) become nested maps, as rcl's parser expects.
+    """
+    lines = [f'# {node_doc}', '# Generated from the ParamSpecs (ceva_ros.ros.params.params_yaml).',
+             '/**:', '  ros__parameters:']
+    groups: Dict[str, list] = {}
+    for s in specs:
+        head, _, tail = s.name.rpartition('.')
+        groups.setdefault(head, []).append((tail, s))
+    for head, items in groups.items():
+        indent = '    '
+        if head:
+            lines.append(f'    {head}:')
+            indent = '      '
+        for name, s in items:
+            ro = ', read-only' if s.read_only else ''
+            lines.append(f'{indent}# {s.description} [{s.unit}], {range_text(s)}{ro}')
+            lines.append(f'{indent}{name}: {_yaml_value(_ros_value(s, s.default))}')
+    return '\n'.join(lines) + '\n'
+
+
+def _yaml_float(x: float) -> str:
+    text = repr(float(x))
+    mantissa, e, exp = text.partition('e')
+    if e and '.' not in mantissa:
+        text = f'{mantissa}.0e{exp}'  # YAML 1.1 reads 1e-06 as a string
+    return text
+
+
+def _yaml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return 'true' if v else 'false'
+    if isinstance(v, float):
+        return _yaml_float(v)
+    if isinstance(v, list):
+        return '[' + ', '.join(_yaml_float(x) for x in v) + ']'
+    if isinstance(v, str):
+        return f"'{v}'"
+    return str(v)

@@ -1,0 +1,109 @@
+# plant_emulator: CEVA plant (eqs 1-5) and laser sensor (Table 1)
+# Generated from the ParamSpecs (ceva_ros.ros.params.params_yaml).
+/**:
+  ros__parameters:
+    # sample time Ts of the node (Table 1) [s], [1e-05, 1] s, read-only
+    Ts: 0.001
+    # lockstep mode: steps come from /lockstep/step under use_sim_time instead of a wall-clock timer [1], true or false, read-only
+    lockstep: false
+    # real time: an input older than this is stale [s], (0, 10] s
+    input_timeout_s: 0.02
+    # period of /diagnostics (steady time) [s], [0.01, 60] s, read-only
+    diagnostics_period_s: 1.0
+    # a tick whose period exceeds Ts by more than this counts as late [s], [0, 1] s
+    late_tick_margin_s: 0.001
+    # oil temperature (settable at run time: cold start) [degC], [-20, 100] degC
+    oil_temp_c: 40.0
+    # plant model: nonlinear (eqs 2-4) or linear (eqs 1, 5) [1], one of nonlinear, linear, read-only
+    model: 'nonlinear'
+    # parameter profile (docs/calibration.md) [1], one of effective, as-printed, read-only
+    profile: 'effective'
+    # m: piston plus engine valve mass (Table 1) [kg], (0, 10] kg
+    moving_mass_kg: 0.05
+    # k: valve spring constant, 25 N/mm [N/m], (0, 1e+07] N/m
+    spring_rate_n_per_m: 25000.0
+    # F_p: preloaded spring force (Table 1) [N], [0, 10000] N
+    spring_preload_n: 50.0
+    # maximum valve lift (Table 1) [m], (0, 0.05] m
+    max_lift_m: 0.0071
+    # piston diameter; A1 = pi d^2 / 4 (Table 1) [m], (0, 0.2] m
+    piston_diameter_m: 0.012
+    # piston rod diameter; A2 = A1 - pi d_rod^2 / 4 [m], (0, 0.2] m
+    rod_diameter_m: 0.008
+    # P_s: effective supply pressure (Table 1 prints 100 MPa, see docs/calibration.md) [Pa], (0, 1e+09] Pa
+    supply_pressure_pa: 20000000.0
+    # tank (return line) gauge pressure [Pa], [0, 1e+07] Pa
+    tank_pressure_pa: 0.0
+    # V1 at zero lift: forward chamber and lines [m^3], (0, 0.001] m^3
+    dead_volume_1_m3: 1.0e-06
+    # V2 at full lift: return chamber and lines [m^3], (0, 0.001] m^3
+    dead_volume_2_m3: 1.0e-06
+    # beta_e / beta_oil: entrained air and hose compliance [1], (0, 1]
+    bulk_modulus_factor: 0.6
+    # C at 40 degC (eqs 2, 3), laminar: scales with 1/mu [m^3/(s Pa)], [0, 1e-09] m^3/(s Pa)
+    leakage_coeff_40_m3_per_s_pa: 2.0e-14
+    # viscous seal friction at 40 degC, scales with mu [N s/m], [0, 10000] N s/m
+    friction_b40_n_s_per_m: 5.0
+    # turbulent discharge coefficient of the orifices [1], (0, 1]
+    cq_max: 0.7
+    # flow number above which orifices are fully turbulent [1], (0, 1e+06]
+    lambda_turbulent: 12000.0
+    # flow number below which orifice flow is laminar [1], (0, 100000]
+    lambda_laminar: 50.0
+    # n in Cq = cq_max (lambda/lambda_t)^n between laminar and turbulent (fitted to Figure 9) [1], [0, 1]
+    transition_exponent: 0.28
+    # A0 of the servo supply edge (eq 4) [m^2], (0, 0.001] m^2
+    supply_orifice_area_m2: 1.76e-06
+    # A0 of the servo tank edge [m^2], (0, 0.001] m^2
+    tank_orifice_area_m2: 1.72e-06
+    # orifice feeding the return chamber from the supply (eq 4, Q2) [m^2], (0, 0.001] m^2
+    return_orifice_area_m2: 6.0e-06
+    # command voltage of a fully open servo valve [V], (0, 100] V
+    servo_max_voltage_v: 12.0
+    # tau_delay: pure delay at 40 degC [s], [0, 0.05] s
+    servo_delay_40_s: 5.0e-05
+    # tau_delay = tau_40 (nu/nu_40)^e [1], [0, 1]
+    servo_delay_visc_exponent: 0.1
+    # first-order spool time constant [s], (0, 0.05] s
+    servo_spool_time_constant_s: 0.0003
+    # hydraulic snubbers fitted [], true or false
+    snubber_enabled: true
+    # closing snubber engages this far above the seat [m], (0, 0.01] m
+    snubber_close_length_m: 0.001
+    # closing snubber orifice area at the seat [m^2], (0, 0.001] m^2
+    snubber_close_area_m2: 1.6e-07
+    # area profile exponent of the closing snubber [1], (0, 4]
+    snubber_close_exponent: 0.55
+    # opening snubber engages this far below full lift [m], (0, 0.01] m
+    snubber_open_length_m: 0.0003
+    # opening snubber orifice area at full lift [m^2], (0, 0.001] m^2
+    snubber_open_area_m2: 1.5e-06
+    # area profile exponent of the opening snubber [1], (0, 4]
+    snubber_open_exponent: 0.5
+    # coefficient of restitution at the seat [1], [0, 1]
+    restitution_seat: 0.3
+    # coefficient of restitution at the full-lift stop [1], [0, 1]
+    restitution_top: 0.3
+    # impacts slower than this come to rest [m/s], (0, 1] m/s
+    stick_velocity_mps: 0.02
+    # lowest gauge pressure in a chamber [Pa], [-100000, 0] Pa
+    cavitation_pressure_pa: -90000.0
+    # F_supply of eq (5) in the linear model [N], (0, 1e+06] N
+    linear_force_n: 260.0
+    # b(T) of the linear model at 40 degC (Figure 9) [N s/m], (0, 10000] N s/m
+    linear_b40_n_s_per_m: 40.0
+    # b(T) = b_40 (nu/nu_40)^e; 0.267 gives 80 N s/m at -3 degC (Figure 9) [1], [0, 2]
+    linear_b_visc_exponent: 0.267
+    # internal sub-steps per sample (nonlinear model) [1], [1, 10000]
+    substeps: 20
+    laser:
+      # quantisation step of the measured lift x_m (0 = ideal) [m], [0, inf) m
+      resolution_m: 0.0
+      # standard deviation of the Gaussian measurement noise (0 = none) [m], [0, inf) m
+      noise_std_m: 0.0
+      # seed of the noise generator (numpy default_rng) [1], [0, inf)
+      seed: 0
+      # clip the measured lift to [0, range_max_m] [1], true or false
+      clip: false
+      # measuring range of the sensor (OptoNCDT 1700-10) [m], (0, inf) m
+      range_max_m: 0.01
