@@ -54,8 +54,8 @@ def test_config_files_match_declared_parameters(node, config):
         values = config_values(config)
         n = node_factories()[node](context=ctx, parameter_overrides=overrides(values))
         try:
-            declared = set(n._parameters) - {'use_sim_time', 'kind',
-                                              'start_type_description_service'}
+            ignored = {'use_sim_time', 'kind', 'start_type_description_service'}
+            declared = set(n._parameters) - ignored
             assert declared == set(values)
         finally:
             n.destroy_node()
