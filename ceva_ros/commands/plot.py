@@ -85,14 +85,30 @@ def load_run(bag):
     desired = []
     des = get['desired']
     dt = np.array([_stamp(d, ns) for ns, d in des])
+    status = get['status']
+    st_t = np.array([_stamp(d, ns) for ns, d in status])
     for i, t0 in enumerate(rises):
         if len(des):
             j = int(np.searchsorted(dt, t0, side='right')) - 1
             d = des[max(j, 0)][1]
             o = _channel(d, 'desired_open_sample', default_index=None)
             c = _channel(d, 'desired_close_sample', default_index=None)
-            desired.append((None if o is None else (o * run['Ts'] - t0) * 1e3,
-                            None if c is None else (c * run['Ts'] - t0) * 1e3))
+            edge = _channel(d, 'open_command_sample', default_index=None)
+            if edge is not None:
+                # Desired events relative to the desired opening command edge; the actual edge
+                # came K*Ts earlier (eq 14), by controller/status open_advance_samples.
+                adv = 0.0
+                if len(status):
+                    m = int(np.searchsorted(st_t, t0, side='right')) - 1
+                    a = _channel(status[max(m, 0)][1], 'open_advance_samples',
+                                 default_index=None)
+                    adv = a or 0.0
+                base = (adv - edge) * run['Ts']
+                desired.append((None if o is None else (o * run['Ts'] + base) * 1e3,
+                                None if c is None else (c * run['Ts'] + base) * 1e3))
+            else:  # sample indices are k of header.stamp = k * Ts
+                desired.append((None if o is None else (o * run['Ts'] - t0) * 1e3,
+                                None if c is None else (c * run['Ts'] - t0) * 1e3))
         else:
             nxt = falls[falls > t0]
             close = (nxt[0] - t0 + TABLE1_CLOSE_S) * 1e3 if len(nxt) else None
@@ -110,7 +126,6 @@ def load_run(bag):
             values.append(value_of(series[sel[-1]][1]) if len(sel) else np.nan)
         per_cycle[key] = np.array([np.nan if v is None else v for v in values], dtype=float)
 
-    status = get['status']
     for key in ('e_timing_open_s', 'e_timing_close_s', 'K'):
         last_in_cycle(status, key, lambda d, k=key: _channel(d, k, default_index=None))
     last_in_cycle(get['b_hat'], 'b_hat', lambda d: _channel(d, 'b_hat'))
