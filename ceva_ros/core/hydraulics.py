@@ -42,11 +42,18 @@ N_PARAMS = 34
 
 MODE_FREE, MODE_SEAT, MODE_TOP = 0, 1, 2
 
+# While the spool is this far from its target, sub-steps are TRANSIENT_REFINE times finer.
+TRANSIENT_SPOOL = 0.02
+TRANSIENT_REFINE = 4
+
 # A rebound off the seat counts as a bounce once the valve clears this height (m).
 BOUNCE_HEIGHT = 10e-6
 
-# Newton scaling of the state components (m, m/s, Pa, Pa, 1).
+# Newton scaling of the state components (m, m/s, Pa, Pa, 1): finite-difference steps use
+# 1e-7 of max(|y|, 1e3 * _SCALE); the iteration stops when every correction is below
+# 1e-8 |y| + _TOL (far below the model's own truncation error, see test_plant).
 _SCALE = np.array([1e-6, 1e-3, 1e3, 1e3, 1e-6])
+_TOL = np.array([1e-11, 1e-8, 0.1, 0.1, 1e-10])
 
 
 @njit(cache=True)
@@ -166,102 +173,139 @@ def rhs(y, mode, s_tgt, P, out):
 
 
 @njit(cache=True)
-def _solve(a, b):
-    """Solve the small dense system a x = b by Gaussian elimination with partial pivoting."""
-    n = b.shape[0]
-    m = a.copy()
-    x = b.copy()
+def _lu_factor(a, piv):
+    """In-place LU factorisation with partial pivoting of the small dense matrix ``a``."""
+    n = a.shape[0]
     for c in range(n):
-        piv = c
-        best = abs(m[c, c])
+        p = c
+        best = abs(a[c, c])
         for r in range(c + 1, n):
-            if abs(m[r, c]) > best:
-                best = abs(m[r, c])
-                piv = r
-        if piv != c:
+            if abs(a[r, c]) > best:
+                best = abs(a[r, c])
+                p = r
+        piv[c] = p
+        if p != c:
             for j in range(n):
-                tmp = m[c, j]
-                m[c, j] = m[piv, j]
-                m[piv, j] = tmp
-            tmp = x[c]
-            x[c] = x[piv]
-            x[piv] = tmp
-        d = m[c, c]
+                tmp = a[c, j]
+                a[c, j] = a[p, j]
+                a[p, j] = tmp
+        d = a[c, c]
         for r in range(c + 1, n):
-            f = m[r, c] / d
+            a[r, c] /= d
+            f = a[r, c]
             if f != 0.0:
-                for j in range(c, n):
-                    m[r, j] -= f * m[c, j]
-                x[r] -= f * x[c]
-    for c in range(n - 1, -1, -1):
-        acc = x[c]
-        for j in range(c + 1, n):
-            acc -= m[c, j] * x[j]
-        x[c] = acc / m[c, c]
-    return x
+                for j in range(c + 1, n):
+                    a[r, j] -= f * a[c, j]
 
 
 @njit(cache=True)
-def _newton_matrix(y, mode, s_tgt, P, dh, f0):
-    """I - dh * J, with J the finite-difference Jacobian of rhs at y."""
+def _lu_solve(lu, piv, b):
+    """Solve in place (b becomes x) with the factors of ``_lu_factor``."""
+    n = b.shape[0]
+    for c in range(n):
+        p = piv[c]
+        if p != c:
+            tmp = b[c]
+            b[c] = b[p]
+            b[p] = tmp
+    for r in range(n):
+        acc = b[r]
+        for j in range(r):
+            acc -= lu[r, j] * b[j]
+        b[r] = acc
+    for r in range(n - 1, -1, -1):
+        acc = b[r]
+        for j in range(r + 1, n):
+            acc -= lu[r, j] * b[j]
+        b[r] = acc / lu[r, r]
+
+
+@njit(cache=True)
+def _newton_matrix(y, mode, s_tgt, P, dh, f0, lu, piv, yp, fp):
+    """Factor I - dh * J, with J the finite-difference Jacobian of rhs at y, into lu/piv."""
     n = y.shape[0]
-    jm = np.empty((n, n))
-    yp = y.copy()
-    fp = np.empty(n)
+    for j in range(n):
+        yp[j] = y[j]
     for j in range(n):
         step = 1e-7 * max(abs(y[j]), _SCALE[j] * 1e3)
         yp[j] = y[j] + step
         rhs(yp, mode, s_tgt, P, fp)
         yp[j] = y[j]
         for i in range(n):
-            jm[i, j] = -dh * (fp[i] - f0[i]) / step
-        jm[j, j] += 1.0
-    return jm
+            lu[i, j] = -dh * (fp[i] - f0[i]) / step
+        lu[j, j] += 1.0
+    _lu_factor(lu, piv)
 
 
 @njit(cache=True)
-def _implicit_stage(c, y_guess, mode, s_tgt, P, dh, jm):
-    """Solve y = c + dh f(y) by simplified Newton (matrix jm fixed); returns y and success."""
-    y = y_guess.copy()
-    f = np.empty(y.shape[0])
-    for _ in range(12):
-        rhs(y, mode, s_tgt, P, f)
-        g = y - c - dh * f
-        dy = _solve(jm, g)
-        y -= dy
-        done = True
-        for i in range(y.shape[0]):
-            if abs(dy[i]) > 1e-9 * (abs(y[i]) + _SCALE[i]):
-                done = False
-                break
-        if done:
-            return y, True
-    return y, False
-
-
-@njit(cache=True)
-def trbdf2_step(y, mode, s_tgt, P, h):
+def _implicit_stage(c, y, mode, s_tgt, P, dh, lu, piv, f, g):
     """
-    One TR-BDF2 step of length h (second order, L-stable), returning the new state.
+    Solve y = c + dh f(y) in place (y holds the guess) by simplified Newton.
 
-    Falls back to two half steps when the Newton iteration does not converge.
+    Returns the number of iterations used, or -1 when it did not converge.
+    """
+    n = y.shape[0]
+    for it in range(12):
+        rhs(y, mode, s_tgt, P, f)
+        for i in range(n):
+            g[i] = y[i] - c[i] - dh * f[i]
+        _lu_solve(lu, piv, g)
+        done = True
+        for i in range(n):
+            y[i] -= g[i]
+            if abs(g[i]) > 1e-8 * abs(y[i]) + _TOL[i]:
+                done = False
+        if done:
+            return it + 1
+    return -1
+
+
+@njit(cache=True)
+def trbdf2_step(y, mode, s_tgt, P, h, W, lu, piv, jac):
+    """
+    One TR-BDF2 step of length h (second order, L-stable); returns the new state (W[5]).
+
+    ``W`` is a (10, n) work array, ``lu``/``piv`` the factored Newton matrix I - d h J, kept
+    between steps while ``jac`` = [valid, d h, mode, s_tgt] still describes it and the iteration
+    converges quickly; it is refreshed when the iteration slows down, so the Jacobian is only
+    recomputed in transients. Falls back to two half steps when Newton does not converge.
     """
     gamma = 2.0 - math.sqrt(2.0)
     dh = gamma / 2.0 * h  # equals (1 - gamma) / (2 - gamma) * h: one matrix for both stages
     n = y.shape[0]
-    f0 = np.empty(n)
+    f0 = W[0]
+    c = W[3]
+    yg = W[4]
+    y1 = W[5]
     rhs(y, mode, s_tgt, P, f0)
-    jm = _newton_matrix(y, mode, s_tgt, P, dh, f0)
-    c1 = y + dh * f0
-    yg, ok1 = _implicit_stage(c1, y + gamma * h * f0, mode, s_tgt, P, dh, jm)
+    fresh = False
+    if not (jac[0] > 0.5 and jac[1] == dh and jac[2] == mode and jac[3] == s_tgt):
+        _newton_matrix(y, mode, s_tgt, P, dh, f0, lu, piv, W[1], W[2])
+        jac[0] = 1.0
+        jac[1] = dh
+        jac[2] = mode
+        jac[3] = s_tgt
+        fresh = True
+    for i in range(n):
+        c[i] = y[i] + dh * f0[i]
+        yg[i] = y[i] + gamma * h * f0[i]
+    it1 = _implicit_stage(c, yg, mode, s_tgt, P, dh, lu, piv, W[6], W[7])
     a = 1.0 / (gamma * (2.0 - gamma))
     b = (1.0 - gamma) ** 2 / (gamma * (2.0 - gamma))
-    c2 = a * yg - b * y
-    y1, ok2 = _implicit_stage(c2, yg + (yg - y) * ((1.0 - gamma) / gamma), mode, s_tgt, P,
-                              dh, jm)
-    if not (ok1 and ok2) and h > 1e-8:
-        ym = trbdf2_step(y, mode, s_tgt, P, 0.5 * h)
-        return trbdf2_step(ym, mode, s_tgt, P, 0.5 * h)
+    ext = (1.0 - gamma) / gamma
+    for i in range(n):
+        c[i] = a * yg[i] - b * y[i]
+        y1[i] = yg[i] + (yg[i] - y[i]) * ext
+    it2 = -1
+    if it1 > 0:
+        it2 = _implicit_stage(c, y1, mode, s_tgt, P, dh, lu, piv, W[6], W[7])
+    if it1 < 0 or it2 < 0 or it1 > 4 or it2 > 4:
+        jac[0] = 0.0  # slow or failed: refresh the Jacobian next time
+        if (it1 < 0 or it2 < 0) and h > 1e-8:
+            if not fresh:
+                return trbdf2_step(y, mode, s_tgt, P, h, W, lu, piv, jac)
+            ym = trbdf2_step(y, mode, s_tgt, P, 0.5 * h, W, lu, piv, jac).copy()
+            return trbdf2_step(ym, mode, s_tgt, P, 0.5 * h, W, lu, piv, jac)
     y1[4] = min(max(y1[4], 0.0), 1.0)
     return y1
 
@@ -307,14 +351,27 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
     arrival. Returns the new state vector and mode.
     """
     xmax = P[I_XMAX]
+    n = y.shape[0]
+    W = np.empty((10, n))
+    lu = np.empty((n, n))
+    piv = np.empty(n, dtype=np.int64)
+    jac = np.zeros(4)
+    y = y.copy()
+    y1 = np.empty(n)
+    yc = np.empty(n)
     h_nom = h_total / nsub
     t = t0
     t_end = t0 + h_total
     guard = 0
     while t_end - t > 1e-13 and guard < 100000:
         guard += 1
-        h = min(h_nom, t_end - t)
-        y1 = trbdf2_step(y, mode, s_tgt, P, h)
+        # transients (spool travelling) get finer sub-steps: that is where the error lives
+        h = h_nom if abs(y[4] - s_tgt) < TRANSIENT_SPOOL else h_nom / TRANSIENT_REFINE
+        h = min(h, t_end - t)
+        y1[:] = trbdf2_step(y, mode, s_tgt, P, h, W, lu, piv, jac)
+        if mode != MODE_FREE:  # held on a stop: lift and velocity are exact
+            y1[0] = 0.0 if mode == MODE_SEAT else xmax
+            y1[1] = 0.0
         if mode == MODE_FREE:
             hit_seat = y1[0] < 0.0
             hit_top = y1[0] > xmax
@@ -323,9 +380,9 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
                 th = _hermite_root(y[0], y[1], y1[0], y1[1], h, level)
                 hc = th * h
                 if hc > 1e-12:
-                    yc = trbdf2_step(y, mode, s_tgt, P, hc)
+                    yc[:] = trbdf2_step(y, mode, s_tgt, P, hc, W, lu, piv, jac)
                 else:
-                    yc = y.copy()
+                    yc[:] = y
                 t += hc
                 yc[0] = level
                 vimp = yc[1]
@@ -349,9 +406,9 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
                     else:
                         yc[1] = 0.0
                         mode = MODE_TOP
-                y = yc
+                y[:] = yc
                 continue
-            y = y1
+            y[:] = y1
             t += h
             if y[1] > ev[8]:
                 ev[8] = y[1]
@@ -367,10 +424,22 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
             away0 = f0 > 0.0 if mode == MODE_SEAT else f0 < 0.0
             away1 = f1 > 0.0 if mode == MODE_SEAT else f1 < 0.0
             if away1 and not away0 and f1 != f0:
+                # locate the release by regula falsi on the net force (a few re-integrations)
+                lo, hi, flo, fhi = 0.0, 1.0, f0, f1
                 th = f0 / (f0 - f1)
+                for _ in range(8):
+                    yc[:] = trbdf2_step(y, mode, s_tgt, P, th * h, W, lu, piv, jac)
+                    fm = net_force(yc[0], 0.0, yc[2], yc[3], P)
+                    if abs(fm) < 1e-6 * (abs(f0) + abs(f1)):
+                        break
+                    if (fm > 0.0) == (flo > 0.0):
+                        lo, flo = th, fm
+                    else:
+                        hi, fhi = th, fm
+                    th = lo + (hi - lo) * flo / (flo - fhi)
                 hc = th * h
                 if hc > 1e-12:
-                    y = trbdf2_step(y, mode, s_tgt, P, hc)
+                    y[:] = trbdf2_step(y, mode, s_tgt, P, hc, W, lu, piv, jac)
                 t += hc
                 if mode == MODE_SEAT:
                     ev[4] = t
@@ -381,6 +450,6 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
                     ev[4] = t
                 mode = MODE_FREE
                 continue
-            y = y1
+            y[:] = y1
             t += h
     return y, mode
