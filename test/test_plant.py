@@ -151,10 +151,11 @@ def reference_run(plant, command_edges, t_end):
     return lift, top_times, seat_times
 
 
-@pytest.mark.parametrize('temp_c', [-20.0, -3.0, 40.0, 100.0])
-def test_nonlinear_model_matches_solve_ivp(temp_c):
+@pytest.mark.parametrize('temp_c,off_k,n', [
+    (-20.0, 34, 60), (-3.0, 24, 45), (40.0, 24, 45), (100.0, 24, 45)])
+def test_nonlinear_model_matches_solve_ivp(temp_c, off_k, n):
     plant = CevaPlant(PlantParams(), oil_temp_c=temp_c)
-    on_k, off_k, n = 2, 24, 45
+    on_k = 2
     model_lift, model_top, model_seat = [], [], []
     for i in range(n):
         out = plant.update(i * TS, TS, 12.0 if on_k <= i < off_k else 0.0)
