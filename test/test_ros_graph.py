@@ -130,3 +130,51 @@ def test_two_valves_in_two_namespaces_do_not_cross_talk():
     for ns, (temp, mode) in valves.items():
         assert rows[ns] == reference(SAMPLES, temp, mode), ns
     assert rows['/cyl1/intake'] != rows['/cyl1/exhaust']
+
+
+def test_lockstep_across_processes_equals_core_loop():
+    import os
+    import subprocess
+    import sys
+    ns = '/xproc'
+    procs = []
+    config = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config')
+    for exe, cfg in (('ecu_timing_generator', 'ecu_timing_generator'),
+                     ('timing_controller', 'timing_controller'),
+                     ('plant_emulator', 'plant_emulator'), ('open_detector', 'detector'),
+                     ('close_detector', 'detector'), ('damping_identifier', 'damping_identifier')):
+        procs.append(subprocess.Popen(
+            [sys.executable, '-m', f'ceva_ros.nodes.{exe}', '--ros-args', '--params-file',
+             os.path.join(config, f'{cfg}.yaml'), '-p', 'lockstep:=true', '-p',
+             'oil_temp_c:=-3.0', '-r', f'__ns:={ns}'],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = EventsExecutor(context=ctx)
+    col = Collector(ctx, ns)
+    clock = LockstepClock(context=ctx, expected=6)
+    try:
+        for n in (col, clock):
+            ex.add_node(n)
+        assert spin_until(ex, lambda: all(s.get_publisher_count() >= 1 for s in col.subs)
+                          and clock._step_pub.get_subscription_count() >= 6
+                          or any(p.poll() is not None for p in procs), 60.0)
+        assert all(p.poll() is None for p in procs), [p.stderr.read() for p in procs]
+        assert run_lockstep(ex, clock, SAMPLES, 120.0), f'stalled at {clock.k}'
+        assert len(clock.sources) == 6
+        assert spin_until(ex, lambda: col.complete(SAMPLES), 10.0)
+        assert col.rows(SAMPLES) == reference(SAMPLES, -3.0, 'paper-sensorless')
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        ex.shutdown(timeout_sec=1.0)
+        col.destroy_node()
+        clock.destroy_node()
+        rclpy.try_shutdown(context=ctx)

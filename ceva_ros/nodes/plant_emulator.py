@@ -48,6 +48,9 @@ class PlantEmulatorNode(CevaNode):
                                      **self.core_values(PLANT_SPECS.values()))
         self.core = CevaPlant(params, oil_temp_c=self.params['oil_temp_c'],
                               model=self.params['model'])
+        # Compile / load the model's kernels now, not in the first 1 ms tick.
+        CevaPlant(params, oil_temp_c=self.params['oil_temp_c'],
+                  model=self.params['model']).update(0.0, self.Ts, 12.0)
         self.laser = LaserSensor(LaserConfig(
             **self.core_values(LASER_SPECS.values(), prefix='laser.')))
         self.command = self.add_input('servo_command', parse_command, 0.0)
