@@ -12,6 +12,9 @@ X_MAX = 7.1e-3
 B_TABLE = (40.0, 60.0, 80.0, 100.0)
 E_TABLE = (0.0, 1e-3, 3e-3, 5e-3)
 
+# eq 14 literally: K advances by K * Ts (1 ms), (K Ts)max = 3 ms
+LITERAL = {'advance_per_k_s': 1e-3, 'kts_max_s': 3e-3}
+
 
 class DelayPlant:
     """
@@ -130,20 +133,20 @@ def run_mode_cycles(cfg, values, key):
 
 
 def test_paper_identified_k_per_table_point_and_confirm():
-    cfg = ControllerConfig(mode='paper-identified', confirm_cycles=1)
+    cfg = ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1)
     assert run_mode_cycles(cfg, [40.0, 60.0, 80.0, 100.0, 79.0, 59.0, 40.0], 'b') == \
         [0, 1, 2, 3, 2, 1, 0]
-    cfg2 = ControllerConfig(mode='paper-identified')  # confirm_cycles = 2
+    cfg2 = ControllerConfig(mode='paper-identified', **LITERAL)  # confirm_cycles = 2
     assert run_mode_cycles(cfg2, [80.0, 80.0, 80.0, 40.0, 40.0], 'b') == [0, 2, 2, 2, 0]
 
 
 def test_no_limit_cycle_under_jitter_between_two_levels():
     # b_hat jittering across the K=1 threshold: hysteresis keeps K once reached
-    cfg = ControllerConfig(mode='paper-identified', confirm_cycles=1)
+    cfg = ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1)
     ks = run_mode_cycles(cfg, [61.0, 59.0] * 10, 'b')
     assert ks == [1] * 20
     # lateness quantised by the detector jittering 2 ms / 3 ms: confirmation keeps one level
-    cfg = ControllerConfig(mode='paper-sensorless')
+    cfg = ControllerConfig(mode='paper-sensorless', **LITERAL)
     ks = run_mode_cycles(cfg, [2e-3, 2e-3] + [3e-3, 2e-3] * 10, 'e')
     assert ks == [0] + [1] * 21
     ks = run_mode_cycles(cfg, [3e-3, 3e-3] + [2e-3, 3e-3] * 10, 'e')
@@ -161,7 +164,7 @@ def test_open_loop_command_is_the_desired_command():
 
 
 def test_paper_identified_advances_both_edges_by_k():
-    outs, plant, sched = bench(ControllerConfig(mode='paper-identified'), n_cycles=4,
+    outs, plant, sched = bench(ControllerConfig(mode='paper-identified', **LITERAL), n_cycles=4,
                                b_hat=100.0)
     rises, falls = command_edges(outs)
     # K=3 confirmed at the second update (confirm_cycles=2): cycles 1..3 advanced by 3 samples
@@ -171,7 +174,7 @@ def test_paper_identified_advances_both_edges_by_k():
 
 
 def test_k_changes_at_the_documented_sample():
-    outs, _, _ = bench(ControllerConfig(mode='paper-identified', confirm_cycles=1),
+    outs, _, _ = bench(ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1),
                        n_cycles=2, b_hat=80.0)
     updated = [k for k, o in enumerate(outs) if o.cycle_updated]
     # the rising edge at 140 enters the preview (k + 16) at ECU sample 124, seen at 125
@@ -180,13 +183,14 @@ def test_k_changes_at_the_documented_sample():
 
 
 def test_kts_max_caps_k_and_reports_saturation():
-    cfg = ControllerConfig(mode='paper-identified', kts_max_s=2e-3, confirm_cycles=1)
+    cfg = ControllerConfig(mode='paper-identified', advance_per_k_s=1e-3, kts_max_s=2e-3,
+                           confirm_cycles=1)
     outs, _, _ = bench(cfg, n_cycles=2, b_hat=150.0)
     assert outs[-1].k == 2 and outs[-1].saturated and 'saturated' in outs[-1].reason
 
 
 def test_paper_sensorless_settles_and_reports_e_timing():
-    outs, plant, sched = bench(ControllerConfig(mode='paper-sensorless'), n_cycles=12,
+    outs, plant, sched = bench(ControllerConfig(mode='paper-sensorless', **LITERAL), n_cycles=12,
                                d_open=9, d_close=8)
     ks = [o.k for o in outs if o.cycle_updated]
     # lateness 3 ms open and close (mean 3 ms) -> K = 2, confirmed at the 3rd update, then fixed
@@ -244,20 +248,20 @@ def test_improved_saturates_when_out_of_reach():
 
 def test_rpm_above_limit_holds_k_zero():
     ecu_cfg = EcuConfig(rpm=1200.0)
-    outs, _, _ = bench(ControllerConfig(mode='paper-identified', confirm_cycles=1),
+    outs, _, _ = bench(ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1),
                        n_cycles=3, b_hat=100.0, ecu_cfg=ecu_cfg)
     assert all(o.k == 0 for o in outs)
     assert outs[-1].rpm_limited and 'rpm' in outs[-1].reason
     outs, _, _ = bench(ControllerConfig(mode='improved'), n_cycles=3, ecu_cfg=ecu_cfg)
     assert all(o.k_open == 0 and o.k_close == 0 for o in outs) and outs[-1].rpm_limited
-    outs, _, _ = bench(ControllerConfig(mode='paper-identified', confirm_cycles=1),
+    outs, _, _ = bench(ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1),
                        n_cycles=2, b_hat=100.0)
     assert outs[-1].k == 3 and not outs[-1].rpm_limited  # 1000 rpm is not above the limit
 
 
 def test_short_preview_is_flagged_late():
     ecu_cfg = EcuConfig(lead_samples=3, max_advance_s=2e-3)
-    outs, _, _ = bench(ControllerConfig(mode='paper-identified', confirm_cycles=1),
+    outs, _, _ = bench(ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1),
                        n_cycles=2, b_hat=100.0, ecu_cfg=ecu_cfg)
     rises, _ = command_edges(outs)
     assert outs[-1].late and 'late' in outs[-1].reason

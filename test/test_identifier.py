@@ -133,7 +133,8 @@ def test_no_adaptation_at_stops_or_in_snubber(lift):
 
 def test_adaptation_only_within_window_after_edge():
     """A free-range lift adapts only within adapt_window (and while the model is free)."""
-    cfg = IdentifierConfig(adapt_window=0.005, f_n=200.0)   # x_eq = 6 mm: never at a stop
+    cfg = IdentifierConfig(adapt_window=0.005, f_n=200.0, m_n=0.05, k_n=25000.0,
+                           f_pn=50.0)   # x_eq = 6 mm: never at a stop
     ident = DampingIdentifier(cfg)
     cmds = [False] * 5 + [True] * 40
     outs = run(ident, [(3e-3, on) for on in cmds])
@@ -151,7 +152,8 @@ def test_sensitivity_matches_finite_difference():
     samples = [(0.0, on) for on in cmds]     # lift at the seat: no adaptation, free model
 
     def model(bb):
-        cfg = IdentifierConfig(b_init=bb, f_n=300.0, f_close_n=100.0)
+        cfg = IdentifierConfig(b_init=bb, f_n=300.0, f_close_n=100.0, m_n=0.05,
+                               k_n=25000.0, f_pn=50.0)
         return run(DampingIdentifier(cfg), samples, ts)
 
     base, up, down = model(b), model(b + db), model(b - db)

@@ -93,8 +93,11 @@ CONTROLLER_SPECS = spec_table([
     ParamSpec('lead_samples', 16, '1', 'ECU preview L (must exceed every advance in samples)',
               low=1.0),
     ParamSpec('k_max', 3, '1', 'largest timing compensation factor K (eq 14)', low=0.0),
-    ParamSpec('kts_max_s', 3e-3, 's', 'largest advance (K Ts)max of the paper modes (eq 14)',
+    ParamSpec('kts_max_s', 6e-3, 's', 'largest advance (K Ts)max of the paper modes (eq 14)',
               low=0.0),
+    ParamSpec('advance_per_k_s', 2e-3, 's', 'advance of one step of K (the T_s of eq 14); '
+              'Ts gives eq 14 literally, see docs/calibration.md', low=0.0,
+              low_exclusive=True),
     ParamSpec('b_table', [40.0, 60.0, 80.0, 100.0], 'N s/m',
               'Table 2 b_hat column: desired value, K=1, K=2, ..., limit', low=0.0),
     ParamSpec('e_table_s', [0.0, 1e-3, 3e-3, 5e-3], 's',
@@ -166,7 +169,8 @@ class ControllerConfig:
     sample_time_s: float = 1e-3
     lead_samples: int = 16
     k_max: int = 3
-    kts_max_s: float = 3e-3
+    kts_max_s: float = 6e-3
+    advance_per_k_s: float = 2e-3
     b_table: Tuple[float, ...] = (40.0, 60.0, 80.0, 100.0)
     e_table_s: Tuple[float, ...] = (0.0, 1e-3, 3e-3, 5e-3)
     b_hysteresis: float = 2.0
@@ -185,19 +189,30 @@ class ControllerConfig:
             object.__setattr__(self, name, tuple(value) if isinstance(value, list) else value)
         _check_table('b_table', self.b_table, 'b_hysteresis', self.b_hysteresis)
         _check_table('e_table_s', self.e_table_s, 'e_hysteresis_s', self.e_hysteresis_s)
-        if not self.lead_samples > self.k_cap:
+        if self.advance_per_k_samples < 1:
+            raise ValueError(
+                f'parameter advance_per_k_s={self.advance_per_k_s!r} out of range: at least '
+                f'one sample time ({self.sample_time_s!r} s)')
+        if not self.lead_samples > self.k_cap * self.advance_per_k_samples:
             raise ValueError(
                 f'parameter lead_samples={self.lead_samples!r} too small: must be > '
-                f"the paper modes' largest K = {self.k_cap}")
+                f"the paper modes' largest advance = {self.k_cap * self.advance_per_k_samples}"
+                ' samples')
         if not self.lead_samples > self.improved_max_advance_samples:
             raise ValueError(
                 f'parameter lead_samples={self.lead_samples!r} too small: must be > '
                 f'improved_max_advance_s / sample_time_s = {self.improved_max_advance_samples}')
 
     @property
+    def advance_per_k_samples(self) -> int:
+        """Samples of advance per step of K (``round(advance_per_k_s / Ts)``)."""
+        return int(math.floor(self.advance_per_k_s / self.sample_time_s + 0.5))
+
+    @property
     def k_cap(self) -> int:
-        """Largest K of the paper modes: ``min(k_max, floor((K Ts)max / Ts))``."""
-        return min(self.k_max, int(math.floor(self.kts_max_s / self.sample_time_s + 1e-9)))
+        """Largest K of the paper modes: ``min(k_max, floor((K Ts)max / advance per K))``."""
+        return min(self.k_max, int(math.floor(
+            self.kts_max_s / (self.advance_per_k_samples * self.sample_time_s) + 1e-9)))
 
     @property
     def improved_max_advance_samples(self) -> int:
@@ -401,7 +416,7 @@ class TimingController:
             if x is not None:
                 self._paper_update(x, cfg.e_table_s, cfg.e_hysteresis_s)
         if cfg.mode != 'improved':
-            st.k_open = st.k_close = st.k
+            st.k_open = st.k_close = st.k * cfg.advance_per_k_samples
             return
         lo, hi = -cfg.improved_max_retard_samples, cfg.improved_max_advance_samples
         sat_open = sat_close = False

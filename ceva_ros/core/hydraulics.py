@@ -346,9 +346,11 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
     Advance the state over ``h_total`` seconds in ``nsub`` sub-steps with stop events.
 
     ``ev`` (float array, length 10) accumulates events of this call: [0] time of the first seat
-    impact (nan if none), [1] |v| at it, [2] time of the first arrival at full lift, [3] number
-    of impacts with rebound, [4] time of the last seat lift-off, [5] |v| at the first top
-    arrival. Returns the new state vector and mode.
+    impact (nan if none), [1] largest |v| of the seat impacts, [2] time of the first arrival at
+    full lift, [3] number of seat bounces (rebounds that clear BOUNCE_HEIGHT), [4] time of the
+    last seat lift-off, [5] |v| at the first top arrival, [7] rebound-pending flag (carried
+    between calls by the caller), [8] / [9] largest / smallest velocity at sub-step ends.
+    Returns the new state vector and mode.
     """
     xmax = P[I_XMAX]
     n = y.shape[0]
@@ -389,6 +391,7 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
                 if hit_seat:
                     if math.isnan(ev[0]):
                         ev[0] = t
+                    if not abs(vimp) <= ev[1]:  # largest seat impact (nan-safe)
                         ev[1] = abs(vimp)
                     if abs(vimp) > P[I_VSTICK]:
                         yc[1] = -P[I_ESEAT] * vimp

@@ -54,13 +54,15 @@ from typing import Optional, Tuple
 from ceva_ros.core.paramspec import ParamSpec, spec_table, validate
 
 IDENTIFIER_SPECS = spec_table([
-    ParamSpec('m_n', 0.05, 'kg', 'nominal model mass m_n (eq 10)', low=0.0, low_exclusive=True),
-    ParamSpec('k_n', 25000.0, 'N/m', 'nominal model spring stiffness k_n (eq 10)',
+    ParamSpec('m_n', 0.01, 'kg', 'nominal model mass m_n (eq 10), calibrated', low=0.0,
+              low_exclusive=True),
+    ParamSpec('k_n', 1000.0, 'N/m', 'nominal model stiffness k_n (eq 10), calibrated',
               low=0.0, low_exclusive=True),
-    ParamSpec('f_pn', 50.0, 'N', 'nominal model spring preload F_pn (eq 1, F)', low=0.0),
-    ParamSpec('f_n', 600.0, 'N', 'nominal opening pulse force F_n (eqs 5, 13, F_supply)',
+    ParamSpec('f_pn', 0.0, 'N', 'nominal model spring preload F_pn (eq 1, F), calibrated',
+              low=0.0),
+    ParamSpec('f_n', 40.0, 'N', 'nominal opening pulse force F_n (eqs 5, 13), calibrated',
               low=0.0, low_exclusive=True),
-    ParamSpec('f_close_n', 0.0, 'N',
+    ParamSpec('f_close_n', 48.5, 'N',
               'nominal closing force F_close_n, applied towards the seat while the command is off',
               low=0.0),
     ParamSpec('tau_n', 0.0, 's', 'pure delay command edge -> model input tau_n (Figure 6)',
@@ -97,11 +99,11 @@ class IdentifierConfig:
     the defaults are placeholders.
     """
 
-    m_n: float = 0.05
-    k_n: float = 25000.0
-    f_pn: float = 50.0
-    f_n: float = 600.0
-    f_close_n: float = 0.0
+    m_n: float = 0.01
+    k_n: float = 1000.0
+    f_pn: float = 0.0
+    f_n: float = 40.0
+    f_close_n: float = 48.5
     tau_n: float = 0.0
     x_max: float = 7.1e-3
     snubber_zone: float = 1e-3

@@ -428,8 +428,8 @@ class CevaPlant:
         return PlantOutput(
             time=t_end, lift_m=float(y[0]), velocity_mps=float(y[1]) if st.mode == 0 else 0.0,
             p1_pa=float(y[2]), p2_pa=float(y[3]), spool=float(y[4]),
-            seated=st.mode == hy.MODE_SEAT or y[0] <= 0.0,
-            full_open=st.mode == hy.MODE_TOP or y[0] >= self.params.max_lift_m,
+            seated=bool(st.mode == hy.MODE_SEAT or y[0] <= 0.0),
+            full_open=bool(st.mode == hy.MODE_TOP or y[0] >= self.params.max_lift_m),
             net_hydraulic_force_n=float(y[2] * P[hy.I_A1] - y[3] * P[hy.I_A2]),
             seat_time_s=float(ev[0]), landing_velocity_mps=float(ev[1]),
             full_lift_time_s=float(ev[2]), liftoff_time_s=float(ev[4]), bounces=int(ev[3]),
