@@ -12,16 +12,16 @@
     diagnostics_period_s: 1.0
     # a tick whose period exceeds Ts by more than this counts as late [s], [0, 1] s
     late_tick_margin_s: 0.001
-    # nominal model mass m_n (eq 10) [kg], (0, inf) kg
-    m_n: 0.05
-    # nominal model spring stiffness k_n (eq 10) [N/m], (0, inf) N/m
-    k_n: 25000.0
-    # nominal model spring preload F_pn (eq 1, F) [N], [0, inf) N
-    f_pn: 50.0
-    # nominal opening pulse force F_n (eqs 5, 13, F_supply) [N], (0, inf) N
-    f_n: 600.0
+    # nominal model mass m_n (eq 10), calibrated [kg], (0, inf) kg
+    m_n: 0.01
+    # nominal model stiffness k_n (eq 10), calibrated [N/m], (0, inf) N/m
+    k_n: 1000.0
+    # nominal model spring preload F_pn (eq 1, F), calibrated [N], [0, inf) N
+    f_pn: 0.0
+    # nominal opening pulse force F_n (eqs 5, 13), calibrated [N], (0, inf) N
+    f_n: 40.0
     # nominal closing force F_close_n, applied towards the seat while the command is off [N], [0, inf) N
-    f_close_n: 0.0
+    f_close_n: 48.5
     # pure delay command edge -> model input tau_n (Figure 6) [s], [0, 0.1] s
     tau_n: 0.0
     # full lift x_max (Table 1), upper stop of the model [m], (0, inf) m

@@ -21,7 +21,9 @@
     # largest timing compensation factor K (eq 14) [1], [0, inf)
     k_max: 3
     # largest advance (K Ts)max of the paper modes (eq 14) [s], [0, inf) s
-    kts_max_s: 0.003
+    kts_max_s: 0.006
+    # advance of one step of K (the T_s of eq 14); Ts gives eq 14 literally, see docs/calibration.md [s], (0, inf) s
+    advance_per_k_s: 0.002
     # Table 2 b_hat column: desired value, K=1, K=2, ..., limit [N s/m], [0, inf) N s/m
     b_table: [40.0, 60.0, 80.0, 100.0]
     # Table 2 E_timing column (lateness -E_timing): desired value, K=1, ..., limit [s], [0, inf) s

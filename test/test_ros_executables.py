@@ -95,3 +95,11 @@ def test_executable_publishes_and_stops_on_sigterm():
         ex.shutdown(timeout_sec=1.0)
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_config_files_are_current():
+    from ceva_ros.ros.configgen import render
+    for name, text in render().items():
+        with open(os.path.join(CONFIG, name)) as f:
+            assert f.read() == text, (
+                f'config/{name} differs from the ParamSpecs: run python -m ceva_ros.ros.configgen')

@@ -17,6 +17,7 @@ from ceva_ros.core.sensors import (
     DetectorConfig, EventDetector, is_command_on, LaserConfig, LaserSensor)
 from ceva_ros.ros import topics
 from ceva_ros.ros.base_node import NS_PER_S, stamp_ns
+from ceva_ros.ros.bus import LocalBus
 from ceva_ros.ros.graph import build_valve
 from ceva_ros.ros.lockstep import LockstepClock, run_lockstep, spin_until
 import rclpy
@@ -59,14 +60,18 @@ def reference(samples, oil_temp_c, mode):
 class Collector(Node):
     """Records the watched topics of one namespace by sample index."""
 
-    def __init__(self, context, namespace):
+    def __init__(self, context, namespace, bus=None):
         super().__init__('collector', context=context, namespace=namespace)
         self.data = {key: {} for key in WATCHED}
         self.subs = []
         for key in WATCHED:
             t = topics.topic(key)
-            self.subs.append(self.create_subscription(
-                t.msg_type, t.name, lambda m, key=key: self._on(key, m), t.sub_qos(True)))
+            cb = (lambda m, key=key: self._on(key, m))
+            if bus is not None:  # in-process observers of a bus graph listen on the bus
+                bus.subscribe(self.resolve_topic_name(t.name), cb)
+            else:
+                self.subs.append(self.create_subscription(
+                    t.msg_type, t.name, cb, t.sub_qos(True)))
 
     def _on(self, key, msg):
         k = stamp_ns(msg.header.stamp) * 1000 // NS_PER_S
@@ -82,7 +87,7 @@ class Collector(Node):
                  d['controller_status'][k]) for k in range(n)]
 
 
-def run_graph(valves, samples=SAMPLES):
+def run_graph(valves, samples=SAMPLES, bus=None):
     """Run ``valves`` = {namespace: (oil_temp_c, mode)} in lockstep; return rows per namespace."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -93,15 +98,18 @@ def run_graph(valves, samples=SAMPLES):
         for ns, (temp, mode) in valves.items():
             nodes += build_valve(ctx, ns, {'*': {'lockstep': True},
                                            'plant_emulator': {'oil_temp_c': temp},
-                                           'timing_controller': {'mode': mode}})
-            collectors[ns] = Collector(ctx, ns)
+                                           'timing_controller': {'mode': mode}}, bus=bus)
+            collectors[ns] = Collector(ctx, ns, bus)
             extra.append(collectors[ns])
-        clock = LockstepClock(context=ctx, expected=[n.fqn for n in nodes])
+        clock = LockstepClock(context=ctx, expected=[n.fqn for n in nodes], bus=bus)
         extra.append(clock)
         for n in nodes + extra:
             ex.add_node(n)
         assert spin_until(ex, lambda: all(
             s.get_publisher_count() >= 1 for c in collectors.values() for s in c.subs), 10.0)
+        assert bus is not None or spin_until(ex, lambda: all(  # writer side matched too
+            pub.get_subscription_count() >= 1 for n in nodes
+            for key, pub in n.outputs.items() if key in WATCHED), 10.0)
         assert run_lockstep(ex, clock, samples, 120.0), f'stalled, missing {clock.missing()}'
         assert spin_until(ex, lambda: all(c.complete(samples) for c in collectors.values()), 10.0)
         for n in nodes:
@@ -122,6 +130,11 @@ def test_lockstep_equals_core_loop_and_repeats():
     assert max(r[3] for r in ref) > 0  # the controller advanced the command (K > 0)
     second = run_graph({'/v': (-3.0, 'paper-sensorless')})['/v']
     assert second == first
+
+
+def test_lockstep_in_process_bus_equals_core_loop():
+    rows = run_graph({'/bus': (-3.0, 'paper-sensorless')}, bus=LocalBus())['/bus']
+    assert rows == reference(SAMPLES, -3.0, 'paper-sensorless')
 
 
 def test_two_valves_in_two_namespaces_do_not_cross_talk():

@@ -135,9 +135,13 @@ class Input:
         self.stale_events = 0
         self.was_fresh = False
         self.buffer: Dict[int, Any] = {}
-        self.subscription = node.create_subscription(
-            self.topic.msg_type, self.topic.name, self._on_msg,
-            self.topic.sub_qos(node.lockstep))
+        self.subscription = None
+        if node.bus is not None:
+            node.bus.subscribe(node.resolve_topic_name(self.topic.name), self._on_msg)
+        else:
+            self.subscription = node.create_subscription(
+                self.topic.msg_type, self.topic.name, self._on_msg,
+                self.topic.sub_qos(node.lockstep))
 
     @property
     def refused_total(self) -> int:
@@ -215,6 +219,9 @@ class CevaNode(Node):
     """
     Common node shell (see the module docstring); subclasses implement :meth:`on_tick`.
 
+    ``bus`` (a :class:`ceva_ros.ros.bus.LocalBus`) makes every node of one process exchange
+    their messages in-process instead of through DDS (for a whole graph in one process).
+
     ``core_specs`` are the ParamSpecs of the wrapped core, ``node_specs`` extra node-level ones;
     ``settable`` names those a running node applies (:meth:`on_parameter`), all others are
     declared read-only. ``self.params`` holds the checked values after construction.
@@ -222,8 +229,9 @@ class CevaNode(Node):
 
     def __init__(self, node_name: str, core_specs: Iterable[ParamSpec] = (),
                  node_specs: Iterable[ParamSpec] = (), settable: Iterable[str] = (),
-                 **kwargs):
+                 bus=None, **kwargs):
         super().__init__(node_name, **kwargs)
+        self.bus = bus
         specs = list(BASE_SPECS) + list(node_specs) + list(core_specs)
         self._params = SpecParameters(self, specs, tuple(BASE_SETTABLE) + tuple(settable),
                                       self._on_param_change)
@@ -237,6 +245,7 @@ class CevaNode(Node):
             self.set_parameters([Parameter('use_sim_time', value=True)])
         self.fqn = self.get_fully_qualified_name()
         self.inputs: Dict[str, Input] = {}
+        self.outputs: Dict[str, Any] = {}
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         # Sample bookkeeping.
         self.k: Optional[int] = None
@@ -277,7 +286,16 @@ class CevaNode(Node):
     def add_output(self, key: str):
         """Create the publisher of topic ``key`` of :mod:`topics` with its QoS."""
         t = topics.topic(key)
-        return self.create_publisher(t.msg_type, t.name, t.pub_qos)
+        pub = self._publisher(t.msg_type, t.name, t.pub_qos)
+        self.outputs[key] = pub
+        return pub
+
+    def _publisher(self, msg_type, name, qos):
+        pub = self.create_publisher(msg_type, name, qos)
+        if self.bus is None:
+            return pub
+        from ceva_ros.ros.bus import BusPublisher
+        return BusPublisher(self.bus, pub, self.resolve_topic_name(name))
 
     def stamp(self, msg, k: int):
         """Set ``msg.header.stamp`` to the sample time ``k * Ts``; returns ``msg``."""
@@ -317,11 +335,14 @@ class CevaNode(Node):
             return
         self._started = True
         if self.lockstep:
-            self._ack_pub = self.create_publisher(
+            self._ack_pub = self._publisher(
                 TimeReference, topics.topic('lockstep_ack').name, topics.LOCKSTEP_QOS)
             t = topics.topic('lockstep_step')
-            self._step_sub = self.create_subscription(
-                t.msg_type, t.name, self._on_step, topics.LOCKSTEP_QOS)
+            if self.bus is not None:
+                self.bus.subscribe(t.name, self._on_step)
+            else:
+                self._step_sub = self.create_subscription(
+                    t.msg_type, t.name, self._on_step, topics.LOCKSTEP_QOS)
         else:
             self._timer = self.create_timer(self.Ts, self._on_timer)
 

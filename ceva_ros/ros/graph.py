@@ -39,8 +39,12 @@ def overrides(values: Dict[str, Any]) -> List[Parameter]:
 
 
 def build_valve(context, namespace: str = '',
-                params: Optional[Dict[str, Dict[str, Any]]] = None) -> list:
-    """Build the six nodes of one valve under ``namespace`` (a ValueError names a bad value)."""
+                params: Optional[Dict[str, Dict[str, Any]]] = None, bus=None) -> list:
+    """
+    Build the six nodes of one valve under ``namespace`` (a ValueError names a bad value).
+
+    ``bus``: a :class:`ceva_ros.ros.bus.LocalBus` shared by every node of the process.
+    """
     params = params or {}
     factories = node_factories()
     nodes = []
@@ -48,8 +52,9 @@ def build_valve(context, namespace: str = '',
         for name in VALVE_NODES:
             values = dict(params.get('*', {}))
             values.update(params.get(name, {}))
+            kwargs = {} if bus is None else {'bus': bus}
             nodes.append(factories[name](context=context, namespace=namespace,
-                                         parameter_overrides=overrides(values)))
+                                         parameter_overrides=overrides(values), **kwargs))
     except Exception:
         for n in nodes:
             n.destroy_node()

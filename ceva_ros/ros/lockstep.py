@@ -35,6 +35,9 @@ from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import TimeReference
 
+#: Bus mode: steps run back to back in-process before the executor gets a turn.
+BUS_BATCH = 20
+
 CLOCK_SPECS = (
     ParamSpec('Ts', 1e-3, 's', 'sample time Ts of the graph (Table 1)', low=1e-5, high=1.0,
               read_only=True),
@@ -60,8 +63,9 @@ class LockstepClock(Node):
     """
 
     def __init__(self, node_name: str = 'lockstep_clock',
-                 expected: Optional[Union[int, Iterable[str]]] = None, **kwargs):
+                 expected: Optional[Union[int, Iterable[str]]] = None, bus=None, **kwargs):
         super().__init__(node_name, **kwargs)
+        self.bus = bus
         self.params = SpecParameters(self, CLOCK_SPECS).values
         self.Ts = self.params['Ts']
         self.ts_ns = int(round(self.Ts * NS_PER_S))
@@ -89,12 +93,26 @@ class LockstepClock(Node):
         self._step_msg = Clock()
         self._step_pub = self.create_publisher(
             Clock, topics.topic('lockstep_step').name, topics.LOCKSTEP_QOS)
+        self._next = None
+        if bus is not None:
+            from ceva_ros.ros.bus import BusPublisher
+            self._step_pub = BusPublisher(bus, self._step_pub, topics.topic('lockstep_step').name)
+            # Bus mode: every BUS_BATCH steps the next step is published from the executor (a
+            # re-armed timer; the EventsExecutor has no guard conditions), so that DDS
+            # observers of this process get their turn before their keep_last(100) overflows.
+            self._next = self.create_timer(1e-6, self._publish_next, clock=self._steady)
+            self._next.cancel()
+            self._batch = 0
         self._clock_pub = None
         if self.params['publish_clock']:
             self._clock_pub = self.create_publisher(
                 Clock, topics.topic('clock').name, topics.CLOCK_QOS)
-        self._ack_sub = self.create_subscription(
-            TimeReference, topics.topic('lockstep_ack').name, self._on_ack, topics.LOCKSTEP_QOS)
+        if bus is not None:
+            bus.subscribe(topics.topic('lockstep_ack').name, self._on_ack)
+        else:
+            self._ack_sub = self.create_subscription(
+                TimeReference, topics.topic('lockstep_ack').name, self._on_ack,
+                topics.LOCKSTEP_QOS)
         timeout = self.params['ack_timeout_s']
         self._ack_timeout_ns = int(timeout * NS_PER_S)
         self._watchdog = self.create_timer(
@@ -153,9 +171,20 @@ class LockstepClock(Node):
         self.steps += 1
         self.k = k + 1
         if self.limit is None or self.k <= self.limit:
+            if self._next is not None:
+                self._batch += 1
+                if self._batch >= BUS_BATCH:
+                    self._batch = 0
+                    self._next.reset()
+                    return
             self._publish(self.k)
         elif self.future is not None and not self.future.done():
             self.future.set_result(self.k)
+
+    def _publish_next(self) -> None:
+        self._next.cancel()
+        if (self.limit is None or self.k <= self.limit) and not self.acks.get(self.k):
+            self._publish(self.k)
 
     def missing(self) -> Set[str]:
         """Return the expected nodes (FQNs, when known) that have not acknowledged the step."""

@@ -1,0 +1,89 @@
+"""
+In-process transport for a whole graph in one process (rclpy has no intra-process comms).
+
+With a :class:`LocalBus` passed to every node of one process (``bus=`` of
+:class:`ceva_ros.ros.base_node.CevaNode` and :class:`ceva_ros.ros.lockstep.LockstepClock`), a
+publish hands the very message object to the in-process subscribers of the same resolved topic
+through one FIFO queue (drained by the outermost publisher, so callbacks never re-enter), and
+goes to DDS only when some other subscriber exists (a recorder, a plot, another process). The
+messages, stamps, validation and the lockstep protocol are unchanged; only the transport is
+skipped. A message object must not change before its deliveries ran: the FIFO guarantees it
+for the lockstep protocol (a node mutates its output message only at its next step, which the
+clock publishes after every ack, hence after every delivery queued before those acks).
+"""
+
+from collections import deque
+from typing import Callable, Dict, List
+
+
+class LocalBus:
+    """FIFO in-process delivery by resolved topic name."""
+
+    def __init__(self):
+        self.subscribers: Dict[str, List[Callable]] = {}
+        self.queue: deque = deque()
+        self.draining = False
+        self.delivered = 0
+
+    def subscribe(self, topic: str, callback: Callable) -> None:
+        """Register ``callback(msg)`` for the resolved topic name."""
+        self.subscribers.setdefault(topic, []).append(callback)
+
+    def unsubscribe_all(self, callbacks) -> None:
+        """Remove the given callbacks (a node being destroyed)."""
+        drop = set(map(id, callbacks))
+        for topic, cbs in self.subscribers.items():
+            cbs[:] = [cb for cb in cbs if id(cb) not in drop]
+
+    def publish(self, topic: str, msg) -> None:
+        """Queue ``msg`` for every in-process subscriber of ``topic`` and drain the queue."""
+        for cb in self.subscribers.get(topic, ()):
+            self.queue.append((cb, msg))
+        self.drain()
+
+    def drain(self) -> None:
+        """Run queued deliveries in order (no-op when already draining higher up the stack)."""
+        if self.draining:
+            return
+        self.draining = True
+        try:
+            q = self.queue
+            while q:
+                cb, msg = q.popleft()
+                self.delivered += 1
+                cb(msg)
+        finally:
+            self.draining = False
+
+
+class BusPublisher:
+    """
+    A DDS publisher that also delivers in-process through a :class:`LocalBus`.
+
+    It publishes to DDS only while DDS subscribers are matched (checked at every publish while
+    none is, then every 50 publishes): an observer must be matched before the samples it wants,
+    since an unpublished sample leaves no transient_local history. A bus graph runs as fast as
+    the CPU allows; a DDS observer that falls more than the QoS depth (100 samples) behind
+    loses samples, so an in-process observer that needs every sample subscribes on the bus.
+    """
+
+    def __init__(self, bus: LocalBus, publisher, topic: str):
+        self.bus = bus
+        self.publisher = publisher
+        self.topic = topic
+        self._count = 0
+        self._dds = True
+
+    def publish(self, msg) -> None:
+        """Deliver in-process, and through DDS if anything outside the bus subscribes."""
+        if self._count <= 0 or not self._dds:
+            self._dds = self.publisher.get_subscription_count() > 0
+            self._count = 50
+        self._count -= 1
+        if self._dds:
+            self.publisher.publish(msg)
+        self.bus.publish(self.topic, msg)
+
+    def get_subscription_count(self) -> int:
+        """DDS subscriptions (other processes / non-bus nodes)."""
+        return self.publisher.get_subscription_count()
