@@ -111,7 +111,7 @@ PLANT_SPECS = spec_table([
     ParamSpec('linear_b_visc_exponent', 0.267, '1', 'b(T) = b_40 (nu/nu_40)^e; 0.267 gives '
               '80 N s/m at -3 degC (Figure 9)', low=0.0, high=2.0),
     # numerics
-    ParamSpec('substeps', 20, '1', 'internal sub-steps per sample (nonlinear model)',
+    ParamSpec('substeps', 16, '1', 'internal sub-steps per sample (nonlinear model)',
               low=1, high=10000),
 ])
 
@@ -512,13 +512,12 @@ class CevaPlant:
         return out
 
 
+_EVENTS_INIT = np.array([math.nan, math.nan, math.nan, 0.0, math.nan, math.nan, math.nan, 0.0,
+                         0.0, 0.0])
+
+
 def _new_events() -> np.ndarray:
-    ev = np.full(10, math.nan)
-    ev[3] = 0.0
-    ev[7] = 0.0
-    ev[8] = 0.0
-    ev[9] = 0.0
-    return ev
+    return _EVENTS_INIT.copy()
 
 
 def _expm(a: np.ndarray) -> np.ndarray:
