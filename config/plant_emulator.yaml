@@ -14,6 +14,10 @@
     late_tick_margin_s: 0.001
     # oil temperature (settable at run time: cold start) [degC], [-20, 100] degC
     oil_temp_c: 40.0
+    # cold start: the oil warms linearly from oil_temp_c to this over oil_ramp_s (from the first sample) [degC], [-20, 100] degC, read-only
+    oil_ramp_to_c: 40.0
+    # duration of the cold-start ramp (0 = no ramp) [s], [0, 1e+06] s, read-only
+    oil_ramp_s: 0.0
     # plant model: nonlinear (eqs 2-4) or linear (eqs 1, 5) [1], one of nonlinear, linear, read-only
     model: 'nonlinear'
     # parameter profile (docs/calibration.md) [1], one of effective, as-printed, read-only
@@ -95,7 +99,7 @@
     # b(T) = b_40 (nu/nu_40)^e; 0.267 gives 80 N s/m at -3 degC (Figure 9) [1], [0, 2]
     linear_b_visc_exponent: 0.267
     # internal sub-steps per sample (nonlinear model) [1], [1, 10000]
-    substeps: 20
+    substeps: 16
     laser:
       # quantisation step of the measured lift x_m (0 = ideal) [m], [0, inf) m
       resolution_m: 0.0

@@ -88,17 +88,25 @@ class Collector(Node):
 
 
 def run_graph(valves, samples=SAMPLES, bus=None):
-    """Run ``valves`` = {namespace: (oil_temp_c, mode)} in lockstep; return rows per namespace."""
+    """
+    Run ``valves`` in lockstep; return the rows per namespace.
+
+    ``valves`` maps a namespace to ``(oil_temp_c, mode)`` or to a ``build_valve`` params dict.
+    """
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     nodes, extra = [], []
     ex = EventsExecutor(context=ctx)
     try:
         collectors = {}
-        for ns, (temp, mode) in valves.items():
-            nodes += build_valve(ctx, ns, {'*': {'lockstep': True},
-                                           'plant_emulator': {'oil_temp_c': temp},
-                                           'timing_controller': {'mode': mode}}, bus=bus)
+        for ns, spec in valves.items():
+            if isinstance(spec, dict):
+                params = spec
+            else:
+                temp, mode = spec
+                params = {'*': {'lockstep': True}, 'plant_emulator': {'oil_temp_c': temp},
+                          'timing_controller': {'mode': mode}}
+            nodes += build_valve(ctx, ns, params, bus=bus)
             collectors[ns] = Collector(ctx, ns, bus)
             extra.append(collectors[ns])
         clock = LockstepClock(context=ctx, expected=[n.fqn for n in nodes], bus=bus)
@@ -191,3 +199,23 @@ def test_lockstep_across_processes_equals_core_loop():
         col.destroy_node()
         clock.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_lockstep_equals_offline_bench_with_cold_start_ramp():
+    from ceva_ros.core.bench import Bench, default_identifier_config, reference_for, Scenario
+    sc = Scenario(oil_temp_c=-3.0, ramp_to_c=40.0, ramp_s=0.3, controller='paper-sensorless',
+                  cycles=4)
+    ref = reference_for(sc)
+    bench = Bench(sc, ref)
+    expected = []
+    for _ in range(SAMPLES):
+        r = bench.step()
+        expected.append((r['command_v'], r['lift'], r['b_hat'], float(r['K'])))
+    params = {'*': {'lockstep': True},
+              'plant_emulator': {'oil_temp_c': -3.0, 'oil_ramp_to_c': 40.0, 'oil_ramp_s': 0.3},
+              'timing_controller': {'mode': 'paper-sensorless'},
+              'damping_identifier': default_identifier_config(),
+              'ecu_timing_generator': {'ref_opening_time_s': ref.opening_elapsed_s,
+                                       'ref_closing_time_s': ref.closing_elapsed_s}}
+    rows = run_graph({'/bench': params}, bus=LocalBus())['/bench']
+    assert rows == expected

@@ -13,7 +13,8 @@ is the rest state (valve seated, servo de-energised).
 Safety (real time): when ``servo/command`` has not arrived for ``input_timeout_s`` the servo
 valve is de-energised (0 V, the spring and the return chamber close the valve) and the fault
 ``servo_command_lost`` is reported on /diagnostics until commands arrive again.
-``oil_temp_c`` may change at run time (a cold-start ramp).
+``oil_temp_c`` may change at run time; ``oil_ramp_to_c`` / ``oil_ramp_s`` give the cold-start
+ramp of the offline bench (``ceva_ros.core.bench.Scenario.temperature``) sample-exactly.
 """
 
 import math
@@ -30,6 +31,12 @@ from ceva_ros.ros.signals import parse_command
 PLANT_NODE_SPECS = (
     ParamSpec('oil_temp_c', 40.0, 'degC', 'oil temperature (settable at run time: cold start)',
               low=OIL_SPECS['t_min_c'].default, high=OIL_SPECS['t_max_c'].default),
+    ParamSpec('oil_ramp_to_c', 40.0, 'degC', 'cold start: the oil warms linearly from '
+              'oil_temp_c to this over oil_ramp_s (from the first sample)',
+              low=OIL_SPECS['t_min_c'].default, high=OIL_SPECS['t_max_c'].default,
+              read_only=True),
+    ParamSpec('oil_ramp_s', 0.0, 's', 'duration of the cold-start ramp (0 = no ramp)',
+              low=0.0, high=1e6, read_only=True),
     ParamSpec('model', 'nonlinear', '1', 'plant model: nonlinear (eqs 2-4) or linear (eqs 1, 5)',
               choices=('nonlinear', 'linear'), read_only=True),
     ParamSpec('profile', 'effective', '1', 'parameter profile (docs/calibration.md)',
@@ -64,7 +71,7 @@ class PlantEmulatorNode(CevaNode):
 
     def on_parameter(self, name, value) -> None:
         """``oil_temp_c`` at run time: the oil-dependent coefficients follow."""
-        if name == 'oil_temp_c':
+        if name == 'oil_temp_c' and self.params['oil_ramp_s'] <= 0.0:
             self.core.oil_temp_c = value
 
     def _command(self) -> float:
@@ -81,9 +88,21 @@ class PlantEmulatorNode(CevaNode):
         self.deenergised = True
         return 0.0
 
+    def oil_temperature(self, t: float) -> float:
+        """Oil temperature at core time t: ``oil_temp_c``, or the cold-start ramp from it."""
+        t0 = self.params['oil_temp_c']
+        ramp = self.params['oil_ramp_s']
+        if ramp <= 0.0:
+            return t0
+        f = min(max(t / ramp, 0.0), 1.0)
+        return t0 + f * (self.params['oil_ramp_to_c'] - t0)
+
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: integrate the previous sample's command over one Ts (eqs 1-5)."""
         command_v = self._command()
+        temp = self.oil_temperature(t)
+        if temp != self.core.oil_temp_c:
+            self.core.oil_temp_c = temp
         p = self.state_out.position
         if k == self.k_origin:
             st = self.core.state
