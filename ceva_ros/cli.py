@@ -18,6 +18,7 @@ SUBCOMMAND_MODULES = (
     'ceva_ros.commands.topics',
     'ceva_ros.commands.plot',
     'ceva_ros.commands.export',
+    'ceva_ros.commands.experiment',
 )
 
 

@@ -1,0 +1,42 @@
+"""``ceva-bench experiment NAME --out DIR``: the paper's experiments on the offline bench."""
+
+import sys
+import time
+
+from ceva_ros.experiments import EXPERIMENTS, run_experiment, stderr_progress, sweep_table
+
+
+def add_parser(sub):
+    """Register the subcommand."""
+    p = sub.add_parser('experiment', help='run a paper experiment (figures 3, 7, 9, 13, 14, '
+                                          'timing sweep, cold start)',
+                       description='Run one experiment of docs/results.md on the offline bench '
+                                   'and write DIR/NAME.png and DIR/NAME.json.')
+    p.add_argument('name', choices=tuple(EXPERIMENTS) + ('all',), help='experiment, or all')
+    p.add_argument('--out', metavar='DIR', default='out/experiments',
+                   help='output directory (default: out/experiments)')
+    p.add_argument('--fast', action='store_true', help='short runs (smoke test)')
+    p.add_argument('--controller', default=None,
+                   help='fig14 only: controller (default paper-sensorless; e.g. '
+                        'paper-identified, paper-sensorless-literal, improved)')
+    p.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    """Run the experiment(s), report the files written."""
+    names = tuple(EXPERIMENTS) if args.name == 'all' else (args.name,)
+    progress = None if args.quiet else stderr_progress
+    for name in names:
+        options = {}
+        if name == 'fig14' and args.controller:
+            options['controller'] = args.controller
+        t0 = time.perf_counter()
+        if progress:
+            print(f'experiment {name}', file=sys.stderr, flush=True)
+        data = run_experiment(name, args.out, fast=args.fast, progress=progress, **options)
+        if name == 'timing-sweep':
+            print(sweep_table(data['rows']))
+        print(f'wrote {args.out}/{name}.png and {name}.json '
+              f'({time.perf_counter() - t0:.1f} s)')
+    return 0
