@@ -18,10 +18,10 @@
     open_deg: 0.0
     # desired valve-close command crank angle in the cycle [deg], [0, 720) deg
     close_deg: 240.0
-    # opening time of the 40 degC open-loop valve (Delta t_desired, eq 15, Table 1) [s], [0, inf) s
-    ref_opening_time_s: 0.006
-    # closing time of the 40 degC open-loop valve (Delta t_desired, eq 15, Table 1) [s], [0, inf) s
-    ref_closing_time_s: 0.005
+    # opening time of the 40 degC open-loop valve as the open detector measures it (Delta t_desired, eq 15; Table 1 says 6 ms to full lift) [s], [0, inf) s
+    ref_opening_time_s: 0.007
+    # closing time of the 40 degC open-loop valve as the close detector measures it (Delta t_desired, eq 15; Table 1 says 5 ms to the seat) [s], [0, inf) s
+    ref_closing_time_s: 0.006
     # preview L: the output at k is the command at k + L [1], [1, inf)
     lead_samples: 16
     # largest command advance a controller may apply; L Ts must exceed it [s], [0, inf) s

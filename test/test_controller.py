@@ -15,6 +15,10 @@ E_TABLE = (0.0, 1e-3, 3e-3, 5e-3)
 # eq 14 literally: K advances by K * Ts (1 ms), (K Ts)max = 3 ms
 LITERAL = {'advance_per_k_s': 1e-3, 'kts_max_s': 3e-3}
 
+# Table 1's desired opening / closing times (the package default is the detector-measured
+# 40 degC valve, 7 / 6 ms)
+PAPER_REF = {'ref_opening_time_s': 6e-3, 'ref_closing_time_s': 5e-3}
+
 
 class DelayPlant:
     """
@@ -55,7 +59,7 @@ def bench(ctrl_cfg, n_cycles=20, d_open=9, d_close=10, b_hat=math.nan, ecu_cfg=N
     The detectors see the command and the lift of the previous sample (the same delay), so they
     measure exactly the planted elapsed times.
     """
-    ecu = EcuTimingGenerator(ecu_cfg or EcuConfig())
+    ecu = EcuTimingGenerator(ecu_cfg or EcuConfig(**PAPER_REF))
     ctrl = TimingController(ctrl_cfg)
     plant = DelayPlant(d_open, d_close)
     det_open = EventDetector()
@@ -247,7 +251,7 @@ def test_improved_saturates_when_out_of_reach():
 
 
 def test_rpm_above_limit_holds_k_zero():
-    ecu_cfg = EcuConfig(rpm=1200.0)
+    ecu_cfg = EcuConfig(**PAPER_REF, rpm=1200.0)
     outs, _, _ = bench(ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1),
                        n_cycles=3, b_hat=100.0, ecu_cfg=ecu_cfg)
     assert all(o.k == 0 for o in outs)
@@ -260,7 +264,7 @@ def test_rpm_above_limit_holds_k_zero():
 
 
 def test_short_preview_is_flagged_late():
-    ecu_cfg = EcuConfig(lead_samples=3, max_advance_s=2e-3)
+    ecu_cfg = EcuConfig(**PAPER_REF, lead_samples=3, max_advance_s=2e-3)
     outs, _, _ = bench(ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1),
                        n_cycles=2, b_hat=100.0, ecu_cfg=ecu_cfg)
     rises, _ = command_edges(outs)

@@ -5,6 +5,10 @@ import pytest
 
 TS = 1e-3
 
+# Table 1's desired opening / closing times (the package default is the detector-measured
+# 40 degC valve, 7 / 6 ms)
+PAPER_REF = {'ref_opening_time_s': 6e-3, 'ref_closing_time_s': 5e-3}
+
 
 def run(ecu, n, rpm=None):
     """Step the ECU over samples 0..n-1."""
@@ -33,7 +37,8 @@ def test_1000_rpm_default_schedule_hand_computed():
     o = outs[150 - 16]
     assert o.preview_sample == 150 and o.cycle_index == 1
     assert (o.desired_open_cmd_sample, o.desired_close_cmd_sample) == (140, 180)
-    assert (o.desired_open_event_sample, o.desired_close_event_sample) == (146, 185)
+    # package default: the 40 degC valve as the detectors measure it, 7 ms / 6 ms
+    assert (o.desired_open_event_sample, o.desired_close_event_sample) == (147, 186)
     assert o.rpm == 1000.0 and o.sample == 134
     # before the first cycle: command off, schedule of cycle 0
     assert not outs[0].preview_on and outs[0].cycle_index == 0
@@ -41,7 +46,7 @@ def test_1000_rpm_default_schedule_hand_computed():
 
 
 def test_preview_is_the_desired_command_l_samples_ahead():
-    cfg = EcuConfig(lead_samples=20)
+    cfg = EcuConfig(**PAPER_REF, lead_samples=20)
     outs = run(EcuTimingGenerator(cfg), 300)
     on = {o.preview_sample: o.preview_on for o in outs}
     for o in outs:
@@ -62,7 +67,7 @@ def test_preview_is_the_desired_command_l_samples_ahead():
     (1500.0, 3.0, 363.0, [20, 100, 180, 260], [60, 140, 220]),
 ])
 def test_other_speeds_hand_computed(rpm, open_deg, close_deg, rises, falls):
-    cfg = EcuConfig(rpm=rpm, open_deg=open_deg, close_deg=close_deg)
+    cfg = EcuConfig(**PAPER_REF, rpm=rpm, open_deg=open_deg, close_deg=close_deg)
     outs = run(EcuTimingGenerator(cfg), 300)
     got_r, got_f = preview_edges(outs)
     assert got_r[:len(rises)] == rises
@@ -71,7 +76,7 @@ def test_other_speeds_hand_computed(rpm, open_deg, close_deg, rises, falls):
 
 def test_half_sample_rounds_up():
     # 1000 rpm, 3 deg = 0.5 ms after the 20 ms start -> 20.5 -> 21
-    outs = run(EcuTimingGenerator(EcuConfig(open_deg=3.0)), 60)
+    outs = run(EcuTimingGenerator(EcuConfig(**PAPER_REF, open_deg=3.0)), 60)
     assert preview_edges(outs)[0] == [21]
 
 
@@ -94,8 +99,8 @@ def test_rpm_change_takes_effect_at_the_next_cycle():
 
 
 def test_start_offset_and_determinism():
-    a = run(EcuTimingGenerator(EcuConfig(start_offset_s=0.05)), 300)
-    b = run(EcuTimingGenerator(EcuConfig(start_offset_s=0.05)), 300)
+    a = run(EcuTimingGenerator(EcuConfig(**PAPER_REF, start_offset_s=0.05)), 300)
+    b = run(EcuTimingGenerator(EcuConfig(**PAPER_REF, start_offset_s=0.05)), 300)
     assert a == b
     assert preview_edges(a)[0][0] == 50
 

@@ -181,7 +181,7 @@ class Bench:
     # -- running -------------------------------------------------------------------------------
     @property
     def cycle_samples(self) -> int:
-        """Samples of one engine cycle (720 deg)."""
+        """Return the number of samples of one engine cycle (720 deg)."""
         return int(round(120.0 / self.scenario.rpm / self.Ts))
 
     def total_samples(self) -> int:

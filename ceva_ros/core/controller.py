@@ -205,7 +205,7 @@ class ControllerConfig:
 
     @property
     def advance_per_k_samples(self) -> int:
-        """Samples of advance per step of K (``round(advance_per_k_s / Ts)``)."""
+        """Return the advance of one step of K in samples (``round(advance_per_k_s / Ts)``)."""
         return int(math.floor(self.advance_per_k_s / self.sample_time_s + 0.5))
 
     @property

@@ -42,11 +42,13 @@ ECU_SPECS = spec_table([
               low=0.0, high=720.0, high_exclusive=True),
     ParamSpec('close_deg', 240.0, 'deg', 'desired valve-close command crank angle in the cycle',
               low=0.0, high=720.0, high_exclusive=True),
-    ParamSpec('ref_opening_time_s', 6e-3, 's',
-              'opening time of the 40 degC open-loop valve (Delta t_desired, eq 15, Table 1)',
+    ParamSpec('ref_opening_time_s', 7e-3, 's',
+              'opening time of the 40 degC open-loop valve as the open detector measures it '
+              '(Delta t_desired, eq 15; Table 1 says 6 ms to full lift)',
               low=0.0),
-    ParamSpec('ref_closing_time_s', 5e-3, 's',
-              'closing time of the 40 degC open-loop valve (Delta t_desired, eq 15, Table 1)',
+    ParamSpec('ref_closing_time_s', 6e-3, 's',
+              'closing time of the 40 degC open-loop valve as the close detector measures it '
+              '(Delta t_desired, eq 15; Table 1 says 5 ms to the seat)',
               low=0.0),
     ParamSpec('lead_samples', 16, '1', 'preview L: the output at k is the command at k + L',
               low=1.0),
@@ -77,8 +79,8 @@ class EcuConfig:
     rpm: float = 1000.0
     open_deg: float = 0.0
     close_deg: float = 240.0
-    ref_opening_time_s: float = 6e-3
-    ref_closing_time_s: float = 5e-3
+    ref_opening_time_s: float = 7e-3
+    ref_closing_time_s: float = 6e-3
     lead_samples: int = 16
     max_advance_s: float = 12e-3
     sample_time_s: float = 1e-3

@@ -342,7 +342,7 @@ class CevaPlant:
 
     @property
     def param_vector(self) -> np.ndarray:
-        """The kernel's parameter vector at the current oil temperature (a copy)."""
+        """Return the kernel's parameter vector at the current oil temperature (a copy)."""
         return self._P.copy()
 
     # -- state ---------------------------------------------------------------------------------
@@ -359,7 +359,7 @@ class CevaPlant:
 
     @property
     def state(self) -> PlantState:
-        """A deep copy of the explicit state."""
+        """Return a deep copy of the explicit state."""
         return copy.deepcopy(self._state)
 
     @state.setter
