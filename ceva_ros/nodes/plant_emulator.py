@@ -27,6 +27,7 @@ from ceva_ros.core.sensors import LASER_SPECS, LaserConfig, LaserSensor
 from ceva_ros.ros.base_node import CevaNode, JointOutput, run_node
 from ceva_ros.ros.params import prefixed
 from ceva_ros.ros.signals import parse_command
+from ceva_ros.ros.topics import NO_EVENT
 
 PLANT_NODE_SPECS = (
     ParamSpec('oil_temp_c', 40.0, 'degC', 'oil temperature (settable at run time: cold start)',
@@ -104,6 +105,8 @@ class PlantEmulatorNode(CevaNode):
         if temp != self.core.oil_temp_c:
             self.core.oil_temp_c = temp
         p = self.state_out.position
+        t_top = t_seat = NO_EVENT
+        impact = 0.0
         if k == self.k_origin:
             st = self.core.state
             x, v, p1, p2 = (float(y) for y in st.y[:4])
@@ -115,13 +118,22 @@ class PlantEmulatorNode(CevaNode):
             x, v, p1, p2 = out.lift_m, out.velocity_mps, out.p1_pa, out.p2_pa
             seated, full, force = out.seated, out.full_open, out.net_hydraulic_force_n
             if not math.isnan(out.landing_velocity_mps):
-                self.landing_velocity = abs(out.landing_velocity_mps)
+                self.landing_velocity = impact = abs(out.landing_velocity_mps)
+            offset = self.k_origin * self.Ts  # core time -> stamp-frame time
+            if not math.isnan(out.full_lift_time_s):
+                t_top = out.full_lift_time_s + offset
+            if not math.isnan(out.seat_time_s):
+                t_seat = out.seat_time_s + offset
         p[0] = x
         p[1] = p1
         p[2] = p2
         p[3] = 1.0 if seated else 0.0
         p[4] = 1.0 if full else 0.0
         p[5] = self.landing_velocity
+        p[6] = temp
+        p[7] = t_top
+        p[8] = t_seat
+        p[9] = impact
         self.state_out.velocity[0] = v
         self.state_out.effort[0] = force
         self.state_out.publish(k)

@@ -108,7 +108,12 @@ ECU_DESIRED_CHANNELS = (
 )
 
 #: Channel names of ``valve/state``: lift, velocity and net hydraulic force, then pressures.
-VALVE_STATE_CHANNELS = ('valve', 'p1', 'p2', 'seated', 'full_open', 'landing_velocity')
+VALVE_STATE_CHANNELS = ('valve', 'p1', 'p2', 'seated', 'full_open', 'landing_velocity',
+                        'oil_temp_c', 'full_lift_time', 'seat_time', 'impact_velocity')
+#: In ``valve/state``: ``full_lift_time`` / ``seat_time`` are the exact (sub-sample) times, in
+#: stamp-frame seconds, of a first arrival at full lift / first seat impact during this sample,
+#: -1 when none; ``impact_velocity`` the largest seat impact speed during this sample, 0 if none.
+NO_EVENT = -1.0
 
 #: Channel names of ``<detector>/state`` (all in ``position``).
 DETECTOR_STATE_CHANNELS = ('contact', 'elapsed_s', 'count', 'missed', 'event')
@@ -135,11 +140,15 @@ _TOPICS = (
           'MicroAutoBox analogue output -> servo valve driver (Fig. 4, 12)', ('servo_valve',)),
     Topic('valve_state', 'valve/state', JointState, '1 kHz', 'signal', 'plant_emulator',
           ('open_detector', 'close_detector'),
-          "name ['valve', 'p1', 'p2', 'seated', 'full_open', 'landing_velocity']: valve "
+          "name ['valve', 'p1', 'p2', 'seated', 'full_open', 'landing_velocity', 'oil_temp_c', "
+          "'full_lift_time', 'seat_time', 'impact_velocity']: valve "
           'position = lift [m], velocity [m/s], effort = net hydraulic force P1*A1 - P2*A2 '
           '[N]; p1/p2 position = chamber pressures [Pa]; seated/full_open position = stop '
           'contact flag (0/1); landing_velocity position = speed of the last seat impact '
-          '[m/s]; unused velocity/effort entries are 0',
+          '[m/s]; oil_temp_c [degC]; full_lift_time / seat_time = exact time [s, stamp frame] '
+          'of a first full-lift arrival / first seat impact within this sample, -1 if none; '
+          'impact_velocity = largest seat impact speed within this sample [m/s], 0 if none; '
+          'unused velocity/effort entries are 0',
           'the real valve stem (truth; the detectors are contacts on it) and the chamber '
           'pressures (Fig. 4, 5)', VALVE_STATE_CHANNELS),
     Topic('laser_lift', 'laser/lift', JointState, '1 kHz', 'signal', 'plant_emulator',
