@@ -95,6 +95,11 @@ def _run(oil_temp_c: float, controller: str = 'open-loop', cycles: int = 10,
     return Bench(sc).run()
 
 
+def _ms(value: float) -> str:
+    """Signed one-decimal ms without a '-0.0'."""
+    return f'{round(value, 1) + 0.0:+.1f}'
+
+
 def _series(values, digits: int = 6) -> List[Optional[float]]:
     return [None if not math.isfinite(float(v)) else round(float(v), digits) for v in values]
 
@@ -145,7 +150,7 @@ def fig3(fast: bool = False, progress=None, oil_temp_c: float = REFERENCE_TEMP_C
         r = _fine_stroke(snubber, oil_temp_c, period)
         cal = run_case(oil_temp_c, snubber)
         t_rel = (r['t'] - r['close_command_s']) * 1e3
-        sel = (t_rel >= 0.0) & (t_rel <= 25.0)
+        sel = (t_rel >= 2.0) & (t_rel <= 10.0)
         step = max(1, int(round(5e-5 / period)))
         label = 'with snubber' if snubber else 'without snubber'
         ax1.plot(t_rel[sel], r['lift'][sel] * 1e3, label=label)
@@ -162,6 +167,7 @@ def fig3(fast: bool = False, progress=None, oil_temp_c: float = REFERENCE_TEMP_C
                       'velocity_mps': _series(r['velocity'][sel][::step], 4)},
         })
     ax1.axhline(1.0, color='grey', lw=0.8, ls=':', label='snubber engages (1 mm)')
+    ax1.set_ylim(-0.1, 3.0)
     ax1.set_ylabel('lift [mm]')
     ax1.set_title(f'Fig. 3: valve landing at {oil_temp_c:g} degC (plant step {period:g} s)')
     ax1.legend(fontsize=8)
@@ -360,8 +366,8 @@ def fig13(fast: bool = False, progress=None, cycles: Optional[int] = None):
     """Figure 13: lift and velocity at -3 and 40 degC in open loop (section 4.2)."""
     profs = _profiles('open-loop', fast, progress, cycles=cycles)
     data = {'controller': 'open-loop', 'rpm': RPM, 'profiles': profs}
-    labels = [f'{p["oil_temp_c"]:g} degC (open err {p["opening_error_ms"]:+.1f} ms, close err '
-              f'{p["closing_error_ms"]:+.1f} ms)' for p in profs]
+    labels = [f'{p["oil_temp_c"]:g} degC (open err {_ms(p["opening_error_ms"])} ms, '
+              f'close err {_ms(p["closing_error_ms"])} ms)' for p in profs]
     fig = _profiles_figure('Fig. 13: open loop, 1000 rpm', profs, labels)
     return data, fig
 
@@ -372,8 +378,9 @@ def fig14(fast: bool = False, progress=None, controller: str = 'paper-sensorless
     mode, control = SWEEP_CONTROLLERS[controller]
     profs = _profiles(mode, fast, progress, cycles=cycles, control=control)
     data = {'controller': controller, 'control': control, 'rpm': RPM, 'profiles': profs}
-    labels = [f'{p["oil_temp_c"]:g} degC, K={p["K"]} (err {p["opening_error_ms"]:+.1f} / '
-              f'{p["closing_error_ms"]:+.1f} ms)' for p in profs]
+    labels = [f'{p["oil_temp_c"]:g} degC, K={p["K"]}, advance {p["advance_open_ms"]:g} ms '
+              f'(err {_ms(p["opening_error_ms"])} / {_ms(p["closing_error_ms"])} ms)'
+              for p in profs]
     fig = _profiles_figure(f'Fig. 14: {controller}, 1000 rpm', profs, labels)
     return data, fig
 
@@ -499,7 +506,7 @@ def cold_start(fast: bool = False, progress=None, start_c: float = -3.0, end_c: 
         c = [r['cycle'] for r in rows]
         axes[0].plot(c, [r['opening_error_ms'] for r in rows], marker='.', label=name)
         axes[1].plot(c, [r['closing_error_ms'] for r in rows], marker='.', label=name)
-        axes[2].step(c, [r['K'] for r in rows], where='mid', label=name)
+        axes[2].step(c, [r['advance_open_ms'] for r in rows], where='mid', label=name)
     first = next(iter(runs.values()))
     ax3b = axes[3].twinx()
     axes[3].plot([r['cycle'] for r in first], [r['b_hat'] for r in first], 'k', marker='.',
@@ -508,7 +515,7 @@ def cold_start(fast: bool = False, progress=None, start_c: float = -3.0, end_c: 
               label='oil temperature')
     axes[0].set_ylabel('opening err [ms]')
     axes[1].set_ylabel('closing err [ms]')
-    axes[2].set_ylabel('K (improved: mean adv.)')
+    axes[2].set_ylabel('opening advance [ms]')
     axes[3].set_ylabel('b_hat [N s/m]')
     ax3b.set_ylabel('oil [degC]', color='r')
     axes[3].set_xlabel('engine cycle')
