@@ -13,6 +13,7 @@ import sys
 # Modules providing subcommands; a module that fails to import is reported, not fatal.
 SUBCOMMAND_MODULES = (
     'ceva_ros.commands.calibrate',
+    'ceva_ros.commands.run',
     'ceva_ros.commands.record',
     'ceva_ros.commands.bag',
     'ceva_ros.commands.topics',

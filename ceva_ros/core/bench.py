@@ -211,13 +211,13 @@ class Bench:
 
 
 def default_identifier_config() -> Dict[str, Any]:
-    """Calibrated nominal model of the identifier (docs/calibration.md)."""
-    return dict(NOMINAL_MODEL)
+    """
+    Return identifier overrides of the default bench: none.
 
-
-#: The identifier's nominal model (eq 10) and gains, calibrated against the default plant so
-#: that b_hat is about 40 N s/m at 40 degC and 80 N s/m at -3 degC (Figure 9, Table 2).
-NOMINAL_MODEL: Dict[str, Any] = {}
+    The calibrated nominal model (docs/calibration.md, section 5) is the identifier's own
+    default (``IDENTIFIER_SPECS``), so the node and the offline bench share it.
+    """
+    return {}
 
 
 def _edges(trace: List[Dict[str, Any]]):

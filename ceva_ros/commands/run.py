@@ -1,0 +1,123 @@
+"""``ceva-bench run``: start the whole node graph, run a scenario, stop it, write the report."""
+
+import json
+import math
+import os
+import sys
+
+from ceva_ros.core.bench import Scenario
+from ceva_ros.core.controller import MODES
+
+
+def add_parser(sub):
+    """Register the subcommand."""
+    p = sub.add_parser(
+        'run', help='run the node graph on a scenario and write a JSON report',
+        description='Starts the six bench nodes (each its own process unless --single-process), '
+                    'runs the cycles in real time or in lockstep, stops every node and writes '
+                    '{"scenario", "cycles", "summary", "timing"}.')
+    p.add_argument('--oil-temp', type=float, default=40.0, metavar='C',
+                   help='oil temperature in degC (start of the ramp with --ramp-to)')
+    p.add_argument('--ramp-to', type=float, default=None, metavar='C',
+                   help='cold start: the oil warms linearly to this temperature')
+    p.add_argument('--ramp-s', type=float, default=3.0, metavar='S',
+                   help='duration of the warm-up ramp (default 3 s)')
+    p.add_argument('--rpm', type=float, default=1000.0)
+    p.add_argument('--cycles', type=int, default=20)
+    p.add_argument('--controller', choices=MODES, default='paper-sensorless')
+    p.add_argument('--mode', choices=('realtime', 'lockstep'), default='lockstep')
+    p.add_argument('--single-process', action='store_true',
+                   help='all nodes in this process with one executor')
+    p.add_argument('--bus', action='store_true',
+                   help='with --single-process: exchange signals in-process (faster lockstep)')
+    p.add_argument('--namespace', default='/ceva', help='namespace of the valve (default /ceva)')
+    p.add_argument('--domain-id', type=int, default=None,
+                   help='ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID, else one from the '
+                        'process id)')
+    p.add_argument('--settle', type=int, default=None,
+                   help='cycles left out of the summary (default: a third of them)')
+    p.add_argument('--record', metavar='DIR', help='record every topic into a rosbag2 bag')
+    p.add_argument('--report', metavar='FILE', help='write the JSON report here')
+    p.set_defaults(func=run)
+
+
+def _fmt(x, nd=2):
+    if isinstance(x, float):
+        return 'nan' if math.isnan(x) else f'{x:.{nd}f}'
+    return str(x)
+
+
+def print_report(report, out=sys.stdout) -> None:
+    """Print the per-cycle table, the summary and the timing table."""
+    print('cycle  oil C  open err ms  close err ms  open el ms  close el ms  K   b_hat  '
+          'land m/s', file=out)
+    for c in report['cycles']:
+        print(f'{c["cycle"]:5d} {c["oil_temp_c"]:6.1f} {_fmt(c["opening_error_ms"]):>12} '
+              f'{_fmt(c["closing_error_ms"]):>13} {_fmt(c["opening_elapsed_ms"]):>11} '
+              f'{_fmt(c["closing_elapsed_ms"]):>12} {c["K"]:2d} {_fmt(c["b_hat"], 1):>7} '
+              f'{_fmt(c["landing_velocity_mps"], 3):>9}', file=out)
+    s = report['summary']
+    print('\nsummary (settled cycles):', file=out)
+    for key in ('settled_cycles', 'opening_error_ms_mean', 'opening_error_ms_max',
+                'closing_error_ms_mean', 'closing_error_ms_max', 'final_K', 'final_b_hat',
+                'landing_velocity_mps_max', 'samples', 'wall_s', 'samples_per_s'):
+        if key in s:
+            print(f'  {key:26s} {_fmt(s[key], 3)}', file=out)
+    if report['timing']:
+        print('\nnode timing (from /diagnostics):', file=out)
+        print(f'  {"node":34s} {"rate Hz":>8} {"late":>6} {"p99 ms":>7}', file=out)
+        for name, t in report['timing'].items():
+            print(f'  {name:34s} {t["rate_hz"]:8.1f} {t["late_ticks"]:6d} '
+                  f'{t["period_dev_p99_ms"]:7.3f}', file=out)
+
+
+def run(args) -> int:
+    """Run the scenario on the node graph."""
+    from ceva_ros.harness import run_graph
+    domain = args.domain_id
+    if domain is None:
+        domain = int(os.environ.get('ROS_DOMAIN_ID', 1 + os.getpid() % 100))
+    os.environ['ROS_DOMAIN_ID'] = str(domain)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    try:
+        sc = Scenario(oil_temp_c=args.oil_temp, rpm=args.rpm, cycles=args.cycles,
+                      controller=args.controller, ramp_to_c=args.ramp_to,
+                      ramp_s=args.ramp_s if args.ramp_to is not None else 0.0)
+    except ValueError as exc:
+        print(f'ceva-bench run: {exc}', file=sys.stderr)
+        return 2
+    settle = args.settle if args.settle is not None else args.cycles // 3
+    print(f'ceva-bench run: {args.mode}, '
+          f'{"one process" if args.single_process else "one process per node"}, '
+          f'ROS_DOMAIN_ID={domain}, discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}',
+          file=sys.stderr)
+    recorder = None
+    if args.record:
+        from ceva_ros.recording.bagio import BagError
+        from ceva_ros.recording.process import RecorderProcess
+        try:
+            recorder = RecorderProcess(args.record).start()
+        except BagError as exc:
+            print(f'ceva-bench run: {exc}', file=sys.stderr)
+            return 1
+
+    def progress(done, total):
+        print(f'  {done}/{total} samples', file=sys.stderr)
+    try:
+        report = run_graph(sc, args.mode, args.single_process, bus=args.bus,
+                           namespace=args.namespace, domain_id=domain, settle=settle,
+                           progress=progress, log=lambda t: print(t, file=sys.stderr))
+    except (RuntimeError, TimeoutError, ValueError) as exc:
+        print(f'ceva-bench run: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        if recorder is not None:
+            rc = recorder.stop()
+            print(f'recorded {args.record} (recorder exit {rc})', file=sys.stderr)
+    print_report(report)
+    if args.report:
+        os.makedirs(os.path.dirname(os.path.abspath(args.report)), exist_ok=True)
+        with open(args.report, 'w') as f:
+            json.dump(report, f, indent=2, default=float)
+        print(f'wrote {args.report}', file=sys.stderr)
+    return 0
