@@ -141,8 +141,9 @@ def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None
                 t = topics.topic(key)
                 store = self.raw[key]
                 if bus is not None:
-                    def cb(msg, store=store):
-                        store[_stamp_k(msg, self.ts_ns)] = msg
+                    def cb(msg, store=store):  # bus messages are reused: copy the values
+                        store[_stamp_k(msg, self.ts_ns)] = (
+                            tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
                     bus.subscribe(self.resolve_topic_name(t.name), cb)
                 else:
                     def cb_raw(data, store=store):
@@ -174,8 +175,10 @@ def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None
                 for k, m in self.raw[key].items():
                     if k in dec:
                         continue
-                    if isinstance(m, (bytes, bytearray)):
-                        m = deserialize_message(m, cls)
+                    if isinstance(m, tuple):
+                        dec[k] = m
+                        continue
+                    m = deserialize_message(m, cls)
                     dec[k] = (tuple(m.position), tuple(m.velocity), tuple(m.effort))
             return self._decoded
 
