@@ -24,9 +24,11 @@ SUFFIXES = {'state': 'valve/state', 'command': 'servo/command', 'status': 'contr
 
 
 def _stamp(d, log_ns):
-    h = d.get('header', {}).get('stamp', {})
-    t = h.get('sec', 0) + h.get('nanosec', 0) * 1e-9
-    return t if t > 0 else log_ns * 1e-9
+    """Header stamp in seconds (sample 0 of a lockstep run is stamped 0), else log time."""
+    if 'header' not in d:
+        return log_ns * 1e-9
+    h = d['header'].get('stamp', {})
+    return h.get('sec', 0) + h.get('nanosec', 0) * 1e-9
 
 
 def _channel(d, name, field='position', default_index=0):
@@ -96,12 +98,11 @@ def load_run(bag):
             edge = _channel(d, 'open_command_sample', default_index=None)
             if edge is not None:
                 # Desired events relative to the desired opening command edge; the actual edge
-                # came K*Ts earlier (eq 14), by controller/status open_advance_samples.
+                # came earlier (eq 14) by controller/status k_open samples.
                 adv = 0.0
                 if len(status):
                     m = int(np.searchsorted(st_t, t0, side='right')) - 1
-                    a = _channel(status[max(m, 0)][1], 'open_advance_samples',
-                                 default_index=None)
+                    a = _channel(status[max(m, 0)][1], 'k_open', default_index=None)
                     adv = a or 0.0
                 base = (adv - edge) * run['Ts']
                 desired.append((None if o is None else (o * run['Ts'] + base) * 1e3,
