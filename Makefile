@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 OUT ?= out
 
-.PHONY: venv bench test calibrate lint clean
+.PHONY: venv bench test calibrate experiments lint clean
 
 venv: $(VENV)/.stamp
 
@@ -17,8 +17,21 @@ $(VENV)/.stamp: requirements.txt setup.py
 	$(PY) -m pip install -q --no-deps -e .
 	touch $@
 
+# The main job: the whole node graph (one process per node, lockstep) on a cold start from
+# -3 degC warming to 40 degC, with the paper's sensorless controller; records a bag, writes
+# the JSON report and the Figure 13/14 view of the recording.
 bench: venv
+	mkdir -p $(OUT) && rm -rf $(OUT)/bag
+	$(VENV)/bin/ceva-bench run --oil-temp -3 --ramp-to 40 --ramp-s 3 --cycles 30 \
+	    --controller paper-sensorless --mode lockstep --record $(OUT)/bag \
+	    --report $(OUT)/report.json
+	$(VENV)/bin/ceva-bench plot $(OUT)/bag --out $(OUT)/report.png
+
+calibrate: venv
 	$(VENV)/bin/ceva-bench calibrate --json $(OUT)/calibration.json
+
+experiments: venv
+	$(VENV)/bin/ceva-bench experiment all --out $(OUT)/experiments
 
 test: venv
 	$(PY) -m pytest -q test
