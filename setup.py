@@ -29,13 +29,14 @@ setup(
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'), glob('config/*.yaml')),
     ],
-    install_requires=['setuptools', 'numpy', 'PyYAML'],
+    install_requires=['setuptools', 'numpy', 'PyYAML', 'rosbags'],
     zip_safe=True,
     maintainer='ceva_ros developers',
     maintainer_email='ceva-ros@example.com',
     description='Emulated camless engine valve actuator (CEVA) test bench for ROS 2 Jazzy.',
     license='Apache-2.0',
-    extras_require={'test': ['pytest', 'scipy']},
+    extras_require={'test': ['pytest', 'scipy', 'mcap', 'mcap-ros2-support'],
+                    'fast': ['numba']},
     entry_points={
         'console_scripts': [
             'ceva-bench = ceva_ros.cli:main',

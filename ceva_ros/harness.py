@@ -24,6 +24,7 @@ import os
 import struct
 import subprocess
 import sys
+import time
 from typing import Any, Dict, List, Optional
 
 from ceva_ros.core.bench import evaluate_cycles, Reference, reference_for, Scenario, summarize
@@ -122,7 +123,8 @@ def _stamp_k(msg, ts_ns: int) -> int:
     return (s.sec * 1_000_000_000 + s.nanosec + ts_ns // 2) // ts_ns
 
 
-def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None):
+def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None,
+                    latency: bool = False):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
 
@@ -136,6 +138,7 @@ def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None
             # so that collecting 7 x 1 kHz signals costs the graph as little CPU as possible
             self.raw: Dict[str, Dict[int, Any]] = {key: {} for key in WATCHED}
             self.diag: Dict[str, List[Dict[str, str]]] = {}
+            self.arrivals: Dict[str, List[int]] = {}
             self.subs = []
             for key in WATCHED:
                 t = topics.topic(key)
@@ -146,9 +149,14 @@ def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None
                             tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
                     bus.subscribe(self.resolve_topic_name(t.name), cb)
                 else:
-                    def cb_raw(data, store=store):
+                    arrivals = self.arrivals.setdefault(key, [])
+
+                    def cb_raw(data, store=store, arrivals=arrivals):
                         sec, nsec = _CDR_STAMP.unpack_from(data, 4)
-                        store[(sec * 1_000_000_000 + nsec + self.ts_ns // 2) // self.ts_ns] = data
+                        stamp = sec * 1_000_000_000 + nsec
+                        store[(stamp + self.ts_ns // 2) // self.ts_ns] = data
+                        if latency:  # one-hop latency: arrival (system clock) - stamp
+                            arrivals.append(time.time_ns() - stamp)
                     self.subs.append(self.create_subscription(
                         t.msg_type, t.name, cb_raw, t.sub_qos(lockstep), raw=True))
             self._decoded: Dict[str, Dict[int, tuple]] = {}
@@ -200,7 +208,7 @@ class Graph:
 
     def __init__(self, scenario: Scenario, mode: str = 'lockstep', single_process: bool = False,
                  namespace: str = '/ceva', domain_id: Optional[int] = None, bus: bool = False,
-                 discovery_timeout_s: float = 30.0, log=None):
+                 discovery_timeout_s: float = 30.0, log=None, latency: bool = False):
         if mode not in ('lockstep', 'realtime'):
             raise ValueError(f'parameter mode={mode!r} not allowed: one of lockstep, realtime')
         self.scenario = scenario
@@ -211,6 +219,7 @@ class Graph:
         self.bus = None
         self.use_bus = bus and single_process
         self.discovery_timeout_s = discovery_timeout_s
+        self.latency = latency
         self.log = log or (lambda text: None)
         self.reference = reference_for(scenario)
         self.params = node_params(scenario, mode, self.reference)
@@ -256,7 +265,7 @@ class Graph:
             else:
                 self._start_processes()
             self.collector = _make_collector(self.context, self.namespace, ts, lockstep,
-                                             self.bus)
+                                             self.bus, self.latency)
             self.executor.add_node(self.collector)
             if lockstep:
                 from ceva_ros.ros.lockstep import LockstepClock

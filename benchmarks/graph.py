@@ -1,0 +1,158 @@
+"""
+Node-graph benchmark: the six bench nodes at 1 kHz in real time, then lockstep speed.
+
+Real time, for each layout (``processes``: one process per node, as ``ros2 run`` starts them;
+``one-process``: all nodes in one process and one EventsExecutor), for ``--duration`` seconds
+after discovery:
+
+* per node: achieved rate, period deviation p50 / p99 / max and late ticks (> 1 ms past the
+  period, the node's own ``late_tick_margin_s``) from its ``/diagnostics``, and CPU (percent of
+  one core, from /proc; the harness process for ``one-process``);
+* per topic: samples lost on the way (a stamp the publisher's node ticked but the harness never
+  received) and one-hop latency p50 / p99 (arrival at the harness minus the header stamp).
+
+Then lockstep samples per second in one process (DDS, and the in-process bus) and across
+processes. Goals on the 2-core machine (issue 4): every node >= 995 Hz in its own process,
+period deviation p99 <= 0.5 ms, no message lost, latency p99 <= 1 ms; lockstep >= 10,000
+samples/s in one process and 2,000 across processes.
+
+    .venv/bin/python benchmarks/graph.py --duration 60
+    .venv/bin/python benchmarks/graph.py --duration 10 --skip-lockstep --json
+"""
+
+import argparse
+import json
+import os
+import statistics
+import sys
+
+os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from ceva_ros.core.bench import Scenario  # noqa: E402
+from ceva_ros.harness import Graph, NODE_EXECUTABLES, WATCHED  # noqa: E402
+
+CLK_TCK = os.sysconf('SC_CLK_TCK')
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process (and its threads) from /proc."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLK_TCK
+
+
+def pct(values, q):
+    if not values:
+        return float('nan')
+    s = sorted(values)
+    return s[min(len(s) - 1, int(q * len(s)))]
+
+
+def realtime(layout: str, duration: float, ts: float = 1e-3) -> dict:
+    """Run the graph in real time for ``duration`` s; return per-node and per-topic figures."""
+    sc = Scenario(oil_temp_c=20.0, cycles=10, controller='paper-sensorless')
+    single = layout == 'one-process'
+    g = Graph(sc, 'realtime', single_process=single, namespace='/bench', latency=True)
+    with g:
+        pids = [p.pid for p in g.procs] if not single else [os.getpid()]
+        cpu0 = [cpu_seconds(p) for p in pids]
+        g.collector.diag.clear()
+        for key in g.collector.arrivals:
+            g.collector.arrivals[key].clear()
+        for store in g.collector.raw.values():
+            store.clear()
+        n = int(duration / ts)
+        g.run(samples=n, timeout_s=duration * 4 + 30)
+        cpu1 = [cpu_seconds(p) for p in pids]
+        wall = g.wall_s
+        nodes = {}
+        for name, windows in sorted(g.collector.diag.items()):
+            w = windows[1:] or windows  # the first window contains start-up
+            nodes[name] = {
+                'rate_hz': statistics.median(float(x['achieved_rate_hz']) for x in w),
+                'period_dev_p50_ms': statistics.median(float(x['period_dev_p50_ms'])
+                                                       for x in w),
+                'period_dev_p99_ms': max(float(x['period_dev_p99_ms']) for x in w),
+                'period_dev_max_ms': max(float(x['period_dev_max_ms']) for x in w),
+                'late_ticks': int(windows[-1]['late_ticks']) - int(windows[0]['late_ticks']),
+                'skipped_samples': int(windows[-1]['skipped_samples'])
+                - int(windows[0]['skipped_samples']),
+            }
+        if single:
+            nodes['(whole process)'] = {'cpu_pct': 100.0 * (cpu1[0] - cpu0[0]) / wall}
+        else:
+            for (exe, _, _), a, b in zip(NODE_EXECUTABLES, cpu0, cpu1):
+                nodes.setdefault(f'/bench/{exe}', {})['cpu_pct'] = 100.0 * (b - a) / wall
+        topics = {}
+        k0 = g.k0
+        for key in WATCHED:
+            ks = sorted(k for k in g.collector.raw[key] if k >= k0)
+            span = (ks[-1] - ks[0] + 1) if ks else 0
+            lat = [x / 1e6 for x in g.collector.arrivals.get(key, [])]
+            topics[key] = {'received': len(ks), 'span_samples': span,
+                           'gaps': span - len(ks),
+                           'latency_p50_ms': pct(lat, 0.5), 'latency_p99_ms': pct(lat, 0.99)}
+    return {'layout': layout, 'duration_s': wall, 'nodes': nodes, 'topics': topics}
+
+
+def lockstep(single: bool, bus: bool, samples: int) -> float:
+    """Lockstep samples per second for ``samples`` samples."""
+    sc = Scenario(oil_temp_c=-3.0, cycles=10, controller='paper-sensorless')
+    with Graph(sc, 'lockstep', single_process=single, bus=bus, namespace='/lock') as g:
+        g.run(samples=samples)
+        return samples / g.wall_s
+
+
+def print_realtime(r: dict) -> None:
+    print(f'\n== real time, {r["layout"]}, {r["duration_s"]:.1f} s')
+    print(f'{"node":32s} {"rate Hz":>8} {"p50 ms":>7} {"p99 ms":>7} {"max ms":>7} '
+          f'{"late":>6} {"skipped":>8} {"CPU %":>6}')
+    for name, v in r['nodes'].items():
+        def f(key, fmt):
+            return format(v[key], fmt) if key in v else '-'
+        print(f'{name:32s} {f("rate_hz", "8.1f"):>8} {f("period_dev_p50_ms", "7.3f"):>7} '
+              f'{f("period_dev_p99_ms", "7.3f"):>7} {f("period_dev_max_ms", "7.2f"):>7} '
+              f'{f("late_ticks", "d"):>6} {f("skipped_samples", "d"):>8} '
+              f'{f("cpu_pct", "6.1f"):>6}')
+    print(f'{"topic (at the harness)":32s} {"received":>9} {"gaps":>6} {"lat p50":>8} '
+          f'{"lat p99":>8}')
+    for key, v in r['topics'].items():
+        print(f'{key:32s} {v["received"]:9d} {v["gaps"]:6d} {v["latency_p50_ms"]:8.3f} '
+              f'{v["latency_p99_ms"]:8.3f}')
+    print('(gaps = samples missing between the first and last stamp received: ticks the '
+          'publisher skipped plus messages lost)')
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    p.add_argument('--duration', type=float, default=60.0, help='seconds of real time per layout')
+    p.add_argument('--layouts', default='processes,one-process')
+    p.add_argument('--lockstep-samples', type=int, default=3000)
+    p.add_argument('--skip-lockstep', action='store_true')
+    p.add_argument('--json', action='store_true')
+    args = p.parse_args(argv)
+    print(f'settings: duration {args.duration:g} s per layout, layouts {args.layouts}, lockstep '
+          f'{args.lockstep_samples} samples, ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, '
+          f'discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, {os.cpu_count()} cores')
+    out = {'realtime': [], 'lockstep': {}}
+    for layout in args.layouts.split(','):
+        r = realtime(layout.strip(), args.duration)
+        out['realtime'].append(r)
+        print_realtime(r)
+    if not args.skip_lockstep:
+        print('\n== lockstep (samples per second)')
+        for label, single, bus in (('one process, DDS', True, False),
+                                   ('one process, in-process bus', True, True),
+                                   ('one process per node', False, False)):
+            rate = lockstep(single, bus, args.lockstep_samples)
+            out['lockstep'][label] = rate
+            print(f'{label:32s} {rate:10.0f}')
+    if args.json:
+        print(json.dumps(out, indent=2))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
