@@ -12,23 +12,12 @@ import struct
 
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import (
-    ClockCodec, decode_joint_state, InputRefused, JointCodec, read_stamp, TimeReferenceCodec)
+    ClockCodec, decode_joint_state, InputRefused, JointCodec, read_stamp, SIGNAL_FIELDS,
+    TimeReferenceCodec)
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
-
-#: The JointState signals and the arrays their publishers fill (the nodes' JointOutputs).
-SIGNAL_FIELDS = {
-    'ecu_desired': ('position',),
-    'servo_command': ('effort',),
-    'valve_state': ('position', 'velocity', 'effort'),
-    'laser_lift': ('position',),
-    'open_detector_state': ('position',),
-    'close_detector_state': ('position',),
-    'b_hat': ('position',),
-    'controller_status': ('position',),
-}
 
 #: Alignment cases: odd name lengths, one / many channels, every field combination.
 EXTRA_CASES = [
@@ -39,6 +28,11 @@ EXTRA_CASES = [
     (('long_channel_name_13',), ('position', 'velocity')),
     ((), ('position',)),
 ]
+
+
+def test_signal_fields_cover_every_joint_state_topic():
+    joint = {t.key for t in topics.TOPICS.values() if t.msg_type is JointState}
+    assert set(SIGNAL_FIELDS) == joint
 
 
 def _cases():

@@ -30,11 +30,13 @@ import math
 import os
 import signal
 import sys
+import time
 from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
 
 from builtin_interfaces.msg import Time
 from ceva_ros.core.paramspec import ParamSpec
 from ceva_ros.ros import topics
+from ceva_ros.ros.codec import InputRefused, JointCodec, read_stamp, SIGNAL_FIELDS
 from ceva_ros.ros.params import SpecParameters
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
@@ -64,8 +66,11 @@ BASE_SPECS = (
 BASE_SETTABLE = ('input_timeout_s', 'late_tick_margin_s')
 
 
-class InputRefused(ValueError):
-    """A message that cannot be used; ``str(exc)`` is the reason counted on /diagnostics."""
+# InputRefused (a message that cannot be used; str(exc) is the reason counted on /diagnostics)
+# is defined in ceva_ros.ros.codec, whose decoder refuses too, and exported from here.
+
+#: Index of each JointState array in a decoded tuple ``(sec, nsec, position, velocity, effort)``.
+_FIELD_INDEX = {'position': 2, 'velocity': 3, 'effort': 4}
 
 
 def stamp_of(k: int, ts_ns: int, out: Optional[Time] = None) -> Time:
@@ -92,29 +97,40 @@ def finite(x: float, what: str, low: float = -math.inf, high: float = math.inf) 
     return x
 
 
-def joint_values(msg, channels: Sequence[str], fld: str = 'position') -> List[float]:
+def joint_values(decoded, channels: Sequence[str], fld: str = 'position') -> Sequence[float]:
     """
     Values of a JointState carrier, checked against the topic's channel names.
 
-    Raises :class:`InputRefused` for wrong names, wrong array length or a non-finite value.
+    ``decoded`` is the ``(sec, nsec, position, velocity, effort)`` tuple of
+    :meth:`ceva_ros.ros.codec.JointCodec.unpack` (whose names were checked already) or a
+    ``JointState`` object. Raises :class:`InputRefused` for wrong names, wrong array length or
+    a non-finite value.
     """
-    if list(msg.name) != list(channels):
-        raise InputRefused('wrong names' if len(msg.name) == len(channels) else 'wrong length')
-    values = getattr(msg, fld)
+    if not isinstance(decoded, tuple):
+        msg = decoded
+        if list(msg.name) != list(channels):
+            raise InputRefused('wrong names' if len(msg.name) == len(channels)
+                               else 'wrong length')
+        values = getattr(msg, fld)
+    else:
+        values = decoded[_FIELD_INDEX[fld]]
     if len(values) != len(channels):
         raise InputRefused('wrong length')
-    out = list(values)
-    for v in out:
-        if not math.isfinite(v):
+    isfinite = math.isfinite
+    for v in values:
+        if not isfinite(v):
             raise InputRefused('non-finite value')
-    return out
+    return values
 
 
 class Input:
     """
     One input topic of a node: last good value, its sample index, refusals and lockstep buffer.
 
-    ``parse(msg)`` returns the value the node uses or raises :class:`InputRefused`.
+    ``parse(decoded)`` returns the value the node uses or raises :class:`InputRefused`; for a
+    JointState signal ``decoded`` is the ``(sec, nsec, position, velocity, effort)`` tuple of
+    :class:`ceva_ros.ros.codec.JointCodec` (the subscription is raw: no message objects), for
+    other types the message.
     ``value`` is ``default`` until a good message arrives; ``value_sample`` is the wire sample
     index of ``value`` (None for the default). ``sample`` is the latest accepted stamp.
     """
@@ -136,12 +152,15 @@ class Input:
         self.was_fresh = False
         self.buffer: Dict[int, Any] = {}
         self.subscription = None
+        self.codec = None
+        if self.topic.key in SIGNAL_FIELDS:
+            self.codec = JointCodec(self.topic.channels, SIGNAL_FIELDS[self.topic.key])
         if node.bus is not None:
             node.bus.subscribe(node.resolve_topic_name(self.topic.name), self._on_msg)
         else:
             self.subscription = node.create_subscription(
                 self.topic.msg_type, self.topic.name, self._on_msg,
-                self.topic.sub_qos(node.lockstep))
+                self.topic.sub_qos(node.lockstep), raw=self.codec is not None)
 
     @property
     def refused_total(self) -> int:
@@ -154,17 +173,25 @@ class Input:
 
     def _on_msg(self, msg) -> None:
         node = self.node
+        codec = self.codec
+        raw = type(msg) is bytes
         try:
-            ns = stamp_ns(msg.header.stamp)
-            k, rem = divmod(ns + node.ts_ns // 2, node.ts_ns)
-            if abs(rem - node.ts_ns // 2) > node.ts_ns // 10:
+            if raw:
+                sec, nsec = read_stamp(msg)
+                ns = sec * NS_PER_S + nsec
+            else:
+                ns = stamp_ns(msg.header.stamp)
+            ts_ns = node.ts_ns
+            k, rem = divmod(ns + ts_ns // 2, ts_ns)
+            if abs(rem - ts_ns // 2) > ts_ns // 10:
                 raise InputRefused('stamp off the sample grid')
             if self.sample is not None and k <= self.sample:
                 raise InputRefused('out of order')
             if not node.lockstep:
-                now = node.get_clock().now().nanoseconds
-                if now - ns > node.input_timeout_ns:
+                if node.ros_now_ns() - ns > node.input_timeout_ns:
                     raise InputRefused('stale')
+            if codec is not None:
+                msg = codec.unpack(msg) if raw else codec.from_msg(msg)
             value = self.parse(msg)
         except InputRefused as exc:
             self.refuse(str(exc))
@@ -201,6 +228,9 @@ class JointOutput:
         self.node = node
         self.topic = topics.topic(key)
         self.publisher = node.add_output(key)
+        self.codec = JointCodec(self.topic.channels, fields)
+        self._pack = self.codec.pack
+        self._direct = node.bus is None
         n = len(self.topic.channels)
         self.msg = JointState(name=list(self.topic.channels))
         for f in fields:
@@ -210,9 +240,20 @@ class JointOutput:
         self.effort = self.msg.effort
 
     def publish(self, k: int) -> None:
-        """Stamp with ``k * Ts`` and publish."""
-        stamp_of(k, self.node.ts_ns, self.msg.header.stamp)
-        self.publisher.publish(self.msg)
+        """
+        Stamp with ``k * Ts`` and publish.
+
+        Through DDS as the CDR bytes of :class:`ceva_ros.ros.codec.JointCodec` (an ordinary
+        JointState on the wire; no message object is serialized); on the in-process bus the
+        message object.
+        """
+        if self._direct:
+            sec, nsec = divmod(k * self.node.ts_ns, NS_PER_S)
+            self.publisher.publish(self._pack(sec, nsec, self.position, self.velocity,
+                                              self.effort))
+        else:
+            stamp_of(k, self.node.ts_ns, self.msg.header.stamp)
+            self.publisher.publish(self.msg)
 
 
 class CevaNode(Node):
@@ -243,6 +284,7 @@ class CevaNode(Node):
         self.late_margin_ns = int(self.params['late_tick_margin_s'] * NS_PER_S)
         if self.lockstep:
             self.set_parameters([Parameter('use_sim_time', value=True)])
+        self._sim_time = bool(self.get_parameter('use_sim_time').value)
         self.fqn = self.get_fully_qualified_name()
         self.inputs: Dict[str, Input] = {}
         self.outputs: Dict[str, Any] = {}
@@ -382,7 +424,18 @@ class CevaNode(Node):
 
     # --- sample clock ---------------------------------------------------------------------------
     def _steady_ns(self) -> int:
-        return self._steady.now().nanoseconds
+        # rclpy's STEADY_TIME clock is CLOCK_MONOTONIC: the same reading without a Time object
+        return time.monotonic_ns()
+
+    def ros_now_ns(self) -> int:
+        """
+        Return the node's ROS time in ns (``get_clock().now()``, without a Time object).
+
+        Without ``use_sim_time`` (read at start-up) the ROS clock is the system clock.
+        """
+        if self._sim_time:
+            return self.get_clock().now().nanoseconds
+        return time.time_ns()
 
     def _on_param_change(self, name: str, value: Any) -> None:
         if name == 'input_timeout_s':
@@ -419,7 +472,7 @@ class CevaNode(Node):
             self.set_fault('tick', f'{type(exc).__name__}: {exc}')
 
     def _on_timer(self) -> None:
-        k = (self.get_clock().now().nanoseconds + self.ts_ns // 2) // self.ts_ns
+        k = (self.ros_now_ns() + self.ts_ns // 2) // self.ts_ns
         if self.k is not None and k <= self.k:
             return  # early timer: this sample is done already
         now = self._steady_ns()

@@ -1,7 +1,8 @@
 """
 Wire <-> core conversions of the graph's signals (the encodings of :mod:`ceva_ros.ros.topics`).
 
-Each ``parse_*`` takes a received message and returns the value a node's core uses, or raises
+Each ``parse_*`` takes a received message, decoded by :class:`ceva_ros.ros.codec.JointCodec`
+into ``(sec, nsec, position, velocity, effort)`` (names checked already), and returns the value a node's core uses, or raises
 :class:`ceva_ros.ros.base_node.InputRefused` (NaN, infinite, out of range, wrong names or array
 length). Sample indices on the wire are wire indices (stamp frame); the receiving node converts
 them to its core's frame.
@@ -9,6 +10,7 @@ them to its core's frame.
 
 import math
 
+from ceva_ros.core.sensors import DetectorOutput
 from ceva_ros.ros.base_node import finite, InputRefused, joint_values
 from ceva_ros.ros.topics import (
     B_HAT_CHANNELS, DETECTOR_STATE_CHANNELS, ECU_DESIRED_CHANNELS, VALVE_STATE_CHANNELS)
@@ -52,7 +54,6 @@ def _count(x: float, what: str) -> int:
 
 def parse_detector_state(msg):
     """``<kind>_detector/state``: a :class:`ceva_ros.core.sensors.DetectorOutput`."""
-    from ceva_ros.core.sensors import DetectorOutput
     contact, elapsed, count, missed, event = joint_values(msg, DETECTOR_STATE_CHANNELS)
     count = _count(count, 'count')
     missed = _count(missed, 'missed')
