@@ -4,8 +4,8 @@ Wire <-> core conversions of the graph's signals (the encodings of :mod:`ceva_ro
 Each ``parse_*`` takes a received message, decoded by :class:`ceva_ros.ros.codec.JointCodec`
 into ``(sec, nsec, position, velocity, effort)`` (names checked already), and returns the
 value a node's core uses, or raises :class:`ceva_ros.ros.base_node.InputRefused` (NaN,
-infinite, out of range, wrong array length). Sample indices on the wire are wire indices (stamp frame); the receiving node converts
-them to its core's frame.
+infinite, out of range, wrong array length). Sample indices on the wire are wire indices
+(stamp frame); the receiving node converts them to its core's frame.
 """
 
 import math
