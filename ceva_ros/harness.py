@@ -41,6 +41,9 @@ NODE_EXECUTABLES = (
     ('damping_identifier', 'damping_identifier', 'damping_identifier'),
 )
 
+#: Node names of the graph (subscribers named in the topic map that are bench nodes).
+GRAPH_NODES = frozenset(short for _, _, short in NODE_EXECUTABLES)
+
 #: CDR little-endian encapsulation (4 bytes) then std_msgs/Header's stamp (int32 sec, uint32 nsec).
 _CDR_STAMP = struct.Struct('<iI')
 
@@ -175,7 +178,7 @@ def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None
 
         @property
         def data(self) -> Dict[str, Dict[int, tuple]]:
-            """Decoded samples: (position, velocity, effort) tuples by sample index."""
+            """Decode the samples: (position, velocity, effort) tuples by sample index."""
             from rclpy.serialization import deserialize_message
             for key in WATCHED:
                 dec = self._decoded.setdefault(key, {})
@@ -208,7 +211,8 @@ class Graph:
 
     def __init__(self, scenario: Scenario, mode: str = 'lockstep', single_process: bool = False,
                  namespace: str = '/ceva', domain_id: Optional[int] = None, bus: bool = False,
-                 discovery_timeout_s: float = 30.0, log=None, latency: bool = False):
+                 discovery_timeout_s: float = 30.0, log=None, latency: bool = False,
+                 extra_subscribers: int = 0):
         if mode not in ('lockstep', 'realtime'):
             raise ValueError(f'parameter mode={mode!r} not allowed: one of lockstep, realtime')
         self.scenario = scenario
@@ -220,6 +224,7 @@ class Graph:
         self.use_bus = bus and single_process
         self.discovery_timeout_s = discovery_timeout_s
         self.latency = latency
+        self.extra_subscribers = extra_subscribers
         self.log = log or (lambda text: None)
         self.reference = reference_for(scenario)
         self.params = node_params(scenario, mode, self.reference)
@@ -312,8 +317,9 @@ class Graph:
             if not self.collector.matched():
                 return False
             if self.clock is not None and self.bus is None:
-                return self.clock._step_pub.get_subscription_count() >= n
-            return True
+                if self.clock._step_pub.get_subscription_count() < n:
+                    return False
+            return self._extra_subscribed()
         ok = spin_until(self.executor, ready, self.discovery_timeout_s)
         dead = self._dead() if self.procs else []
         if dead:
@@ -321,6 +327,21 @@ class Graph:
         if not ok:
             raise TimeoutError(f'graph not matched after {self.discovery_timeout_s:g} s '
                                '(discovery): check ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE')
+
+    def _extra_subscribed(self) -> bool:
+        """Return True when every 1 kHz signal has its ``extra_subscribers`` (a recorder)."""
+        if not self.extra_subscribers:
+            return True
+        ns = self.namespace.rstrip('/')
+        for t in topics.TOPICS.values():
+            if t.qos != 'signal':
+                continue
+            # the graph's own subscribers, the collector's, and the extra ones
+            graph_subs = sum(1 for n in t.subscribers if n in GRAPH_NODES)
+            want = graph_subs + (t.key in WATCHED) + self.extra_subscribers
+            if self.collector.count_subscribers(f'{ns}/{t.name}') < want:
+                return False
+        return True
 
     def stop(self) -> None:
         """Stop every node (SIGINT to processes, then SIGKILL after a bounded wait)."""

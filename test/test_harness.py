@@ -99,3 +99,26 @@ def test_run_command_writes_report(tmp_path, capfd):
 def test_run_command_refuses_bad_scenario(capfd):
     assert main(['run', '--rpm', '0', '--cycles', '1']) == 2
     assert 'rpm' in capfd.readouterr().err
+
+
+def test_run_command_records_every_sample(tmp_path, capfd):
+    from ceva_ros.recording.bagtools import read_metadata
+    from rosbags.highlevel import AnyReader
+    bag = tmp_path / 'bag'
+    out = tmp_path / 'report.json'
+    rc = main(['run', '--oil-temp', '40', '--cycles', '2', '--controller', 'open-loop',
+               '--mode', 'lockstep', '--single-process', '--namespace', '/h6',
+               '--record', str(bag), '--report', str(out)])
+    assert rc == 0, capfd.readouterr().err
+    samples = json.loads(out.read_text())['summary']['samples']
+    meta = read_metadata(bag)
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    for name in ('servo/command', 'valve/state', 'controller/status', 'identifier/b_hat'):
+        assert counts[f'/h6/{name}'] == samples, name
+    # read back independently of the metadata: the lift of every sample is there
+    with AnyReader([bag]) as reader:
+        conns = [c for c in reader.connections if c.topic == '/h6/valve/state']
+        lifts = [reader.deserialize(raw, c.msgtype).position[0]
+                 for c, _, raw in reader.messages(connections=conns)]
+    assert len(lifts) == samples and max(lifts) == pytest.approx(7.1e-3)

@@ -47,8 +47,9 @@ def _fmt(x, nd=2):
     return str(x)
 
 
-def print_report(report, out=sys.stdout) -> None:
+def print_report(report, out=None) -> None:
     """Print the per-cycle table, the summary and the timing table."""
+    out = out if out is not None else sys.stdout
     print('cycle  oil C  open err ms  close err ms  open el ms  close el ms  K   b_hat  '
           'land m/s', file=out)
     for c in report['cycles']:
@@ -105,6 +106,7 @@ def run(args) -> int:
         print(f'  {done}/{total} samples', file=sys.stderr)
     try:
         report = run_graph(sc, args.mode, args.single_process, bus=args.bus,
+                           extra_subscribers=1 if recorder is not None else 0,
                            namespace=args.namespace, domain_id=domain, settle=settle,
                            progress=progress, log=lambda t: print(t, file=sys.stderr))
     except (RuntimeError, TimeoutError, ValueError) as exc:
