@@ -73,12 +73,12 @@ advances are 0 (K = 0), ``rpm_limited`` is set and ``reason`` says so; the impro
 and the pending K are frozen meanwhile.
 """
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 import math
 from typing import List, Optional, Sequence, Tuple
 
 from ceva_ros.core.ecu import EcuOutput
-from ceva_ros.core.paramspec import ParamSpec, spec_table, validate
+from ceva_ros.core.paramspec import ParamSpec, spec_table, SpecConfig
 from ceva_ros.core.sensors import DetectorOutput
 
 MODES = ('open-loop', 'paper-identified', 'paper-sensorless', 'improved')
@@ -161,8 +161,10 @@ def _check_table(name: str, table: Sequence[float], hysteresis_name: str,
 
 
 @dataclass(frozen=True)
-class ControllerConfig:
+class ControllerConfig(SpecConfig):
     """Configuration of the valve timing controller (eqs 13-15, Table 2); see the specs."""
+
+    SPECS = CONTROLLER_SPECS
 
     mode: str = 'paper-sensorless'
     max_voltage_v: float = 12.0
@@ -185,8 +187,7 @@ class ControllerConfig:
 
     def __post_init__(self):
         """Validate every field with its ParamSpec, then tables and the lead."""
-        for name, value in validate(CONTROLLER_SPECS, asdict(self)).items():
-            object.__setattr__(self, name, tuple(value) if isinstance(value, list) else value)
+        self.check_fields()
         _check_table('b_table', self.b_table, 'b_hysteresis', self.b_hysteresis)
         _check_table('e_table_s', self.e_table_s, 'e_hysteresis_s', self.e_hysteresis_s)
         if self.advance_per_k_samples < 1:
@@ -223,12 +224,6 @@ class ControllerConfig:
     def improved_max_retard_samples(self) -> int:
         """Largest retard of the improved mode in samples."""
         return int(math.floor(self.improved_max_retard_s / self.sample_time_s + 1e-9))
-
-    @classmethod
-    def from_dict(cls, values: dict) -> 'ControllerConfig':
-        """Build from a mapping (unknown names raise ValueError)."""
-        validate(CONTROLLER_SPECS, dict(values))
-        return cls(**values)
 
 
 @dataclass(frozen=True)

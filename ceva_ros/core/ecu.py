@@ -29,11 +29,11 @@ The engine speed may change per sample (``update(..., rpm=...)``); a new speed t
 the next cycle boundary of the preview.
 """
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 import math
 from typing import Optional
 
-from ceva_ros.core.paramspec import ParamSpec, spec_table, validate
+from ceva_ros.core.paramspec import ParamSpec, spec_table, SpecConfig
 
 ECU_SPECS = spec_table([
     ParamSpec('rpm', 1000.0, 'rpm', 'engine speed (default; update() may override it)',
@@ -73,8 +73,10 @@ def _check_period(period: float, sample_time_s: float) -> None:
 
 
 @dataclass(frozen=True)
-class EcuConfig:
+class EcuConfig(SpecConfig):
     """Configuration of the ECU timing generator (eq 13); see :data:`ECU_SPECS`."""
+
+    SPECS = ECU_SPECS
 
     rpm: float = 1000.0
     open_deg: float = 0.0
@@ -88,8 +90,7 @@ class EcuConfig:
 
     def __post_init__(self):
         """Validate every field with its ParamSpec, then the relations between fields."""
-        for name, value in validate(ECU_SPECS, asdict(self)).items():
-            object.__setattr__(self, name, value)
+        self.check_fields()
         if not self.close_deg > self.open_deg:
             raise ValueError(
                 f'parameter close_deg={self.close_deg!r} must be > open_deg={self.open_deg!r}')
@@ -99,12 +100,6 @@ class EcuConfig:
                 f'parameter lead_samples={self.lead_samples!r} too small: must be > '
                 f'max_advance_s / sample_time_s = {max_adv}')
         check_pulse_width(self.rpm, self.open_deg, self.close_deg, self.sample_time_s)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> 'EcuConfig':
-        """Build from a mapping (unknown names raise ValueError)."""
-        validate(ECU_SPECS, dict(values))
-        return cls(**values)
 
 
 def check_pulse_width(rpm: float, open_deg: float, close_deg: float, ts: float) -> None:

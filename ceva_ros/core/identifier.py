@@ -47,11 +47,11 @@ Timing convention: ``lift_m`` is the lift at ``time``; ``command_on`` is the ser
 applies over ``[time, time + period)`` (then delayed by ``tau_n`` at the model input).
 """
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass, replace
 import math
 from typing import Optional, Tuple
 
-from ceva_ros.core.paramspec import ParamSpec, spec_table, validate
+from ceva_ros.core.paramspec import ParamSpec, spec_table, SpecConfig
 
 IDENTIFIER_SPECS = spec_table([
     ParamSpec('m_n', 0.01, 'kg', 'nominal model mass m_n (eq 10), calibrated', low=0.0,
@@ -91,13 +91,15 @@ FULL = 1
 
 
 @dataclass(frozen=True)
-class IdentifierConfig:
+class IdentifierConfig(SpecConfig):
     """
     Configuration of the damping identifier (eqs 6-12); see :data:`IDENTIFIER_SPECS`.
 
     ``f_n``, ``m_n``, ``k_n`` and ``tau_n`` are calibration parameters (docs/calibration.md);
     the defaults are placeholders.
     """
+
+    SPECS = IDENTIFIER_SPECS
 
     m_n: float = 0.01
     k_n: float = 1000.0
@@ -118,9 +120,7 @@ class IdentifierConfig:
 
     def __post_init__(self):
         """Validate every field with its ParamSpec, then the relations between fields."""
-        checked = validate(IDENTIFIER_SPECS, asdict(self))
-        for name, value in checked.items():
-            object.__setattr__(self, name, value)
+        self.check_fields()
         if not self.b_min < self.b_max:
             raise ValueError(
                 f'parameter b_min={self.b_min!r} must be < b_max={self.b_max!r}')
@@ -132,12 +132,6 @@ class IdentifierConfig:
             raise ValueError(
                 f'parameter snubber_zone={self.snubber_zone!r} must be < x_max - stop_margin '
                 f'= {self.x_max - self.stop_margin:g} m (empty free range)')
-
-    @classmethod
-    def from_dict(cls, values: dict) -> 'IdentifierConfig':
-        """Build from a mapping (unknown names raise ValueError)."""
-        validate(IDENTIFIER_SPECS, dict(values))
-        return cls(**values)
 
 
 @dataclass(frozen=True)

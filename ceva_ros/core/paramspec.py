@@ -7,9 +7,9 @@ the ROS nodes turn the same specs into ``rcl_interfaces/ParameterDescriptor``s
 (``ceva_ros.ros.params``), in the style of ros2_controllers' generate_parameter_library YAML.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 import math
-from typing import Any, Dict, Iterable, Optional, Tuple
+from typing import Any, ClassVar, Dict, Iterable, Optional, Tuple
 
 
 @dataclass(frozen=True)
@@ -136,3 +136,27 @@ def validate(specs: Dict[str, ParamSpec], values: Dict[str, Any]) -> Dict[str, A
     for name, spec in specs.items():
         out[name] = spec.check(values.get(name, spec.default))
     return out
+
+
+class SpecConfig:
+    """
+    Base of the cores' frozen dataclass configurations: every field declared by a ParamSpec.
+
+    A subclass sets ``SPECS`` (its spec table) and calls ``self.check_fields()`` first in its
+    ``__post_init__`` (then checks the relations between fields); ``from_dict`` builds one from
+    a mapping and refuses unknown names.
+    """
+
+    SPECS: ClassVar[Dict[str, ParamSpec]] = {}
+
+    def check_fields(self) -> None:
+        """Validate every field with its ParamSpec (lists become tuples: the config is frozen)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name, value in validate(self.SPECS, values).items():
+            object.__setattr__(self, name, tuple(value) if isinstance(value, list) else value)
+
+    @classmethod
+    def from_dict(cls, values: dict):
+        """Build from a mapping (unknown names raise ValueError)."""
+        validate(cls.SPECS, dict(values))
+        return cls(**values)

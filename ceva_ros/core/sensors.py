@@ -19,11 +19,11 @@ are the caller's business: both inputs of a detector should carry the same delay
 elapsed time does not depend on it.
 """
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 import math
 from typing import Optional
 
-from ceva_ros.core.paramspec import ParamSpec, spec_table, validate
+from ceva_ros.core.paramspec import ParamSpec, spec_table, SpecConfig
 import numpy as np
 
 
@@ -52,8 +52,10 @@ LASER_SPECS = spec_table([
 
 
 @dataclass(frozen=True)
-class LaserConfig:
+class LaserConfig(SpecConfig):
     """Configuration of the laser position sensor (Table 1); see :data:`LASER_SPECS`."""
+
+    SPECS = LASER_SPECS
 
     resolution_m: float = 0.0
     noise_std_m: float = 0.0
@@ -63,14 +65,7 @@ class LaserConfig:
 
     def __post_init__(self):
         """Validate every field with its ParamSpec."""
-        for name, value in validate(LASER_SPECS, asdict(self)).items():
-            object.__setattr__(self, name, value)
-
-    @classmethod
-    def from_dict(cls, values: dict) -> 'LaserConfig':
-        """Build from a mapping (unknown names raise ValueError)."""
-        validate(LASER_SPECS, dict(values))
-        return cls(**values)
+        self.check_fields()
 
 
 @dataclass
@@ -128,13 +123,15 @@ DETECTOR_SPECS = spec_table([
 
 
 @dataclass(frozen=True)
-class DetectorConfig:
+class DetectorConfig(SpecConfig):
     """
     Configuration of an open / close detector (Figure 11); see :data:`DETECTOR_SPECS`.
 
     Only the threshold of the detector's ``kind`` is used: ``open_threshold_m`` for an open
     detector, ``close_threshold_m`` for a close detector.
     """
+
+    SPECS = DETECTOR_SPECS
 
     kind: str = 'open'
     max_lift_m: float = 7.1e-3
@@ -144,8 +141,7 @@ class DetectorConfig:
 
     def __post_init__(self):
         """Validate every field with its ParamSpec, then the thresholds against the lift."""
-        for name, value in validate(DETECTOR_SPECS, asdict(self)).items():
-            object.__setattr__(self, name, value)
+        self.check_fields()
         if not self.open_threshold_m < self.max_lift_m:
             raise ValueError(
                 f'parameter open_threshold_m={self.open_threshold_m!r} must be < '
@@ -154,12 +150,6 @@ class DetectorConfig:
             raise ValueError(
                 f'parameter close_threshold_m={self.close_threshold_m!r} must be < '
                 f'max_lift_m={self.max_lift_m!r}')
-
-    @classmethod
-    def from_dict(cls, values: dict) -> 'DetectorConfig':
-        """Build from a mapping (unknown names raise ValueError)."""
-        validate(DETECTOR_SPECS, dict(values))
-        return cls(**values)
 
 
 @dataclass(frozen=True)
