@@ -33,7 +33,7 @@
     # hysteresis of the E_timing mapping [s], [0, inf) s
     e_hysteresis_s: 0.0005
     # consecutive updates a new K must be asked for before it is taken [1], [1, inf)
-    confirm_cycles: 2
+    confirm_cycles: 1
     # how paper-sensorless combines opening and closing lateness [1], one of mean, max, open, close
     sensorless_combine: 'mean'
     # largest advance of the improved mode [s], [0, inf) s

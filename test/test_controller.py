@@ -140,7 +140,7 @@ def test_paper_identified_k_per_table_point_and_confirm():
     cfg = ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=1)
     assert run_mode_cycles(cfg, [40.0, 60.0, 80.0, 100.0, 79.0, 59.0, 40.0], 'b') == \
         [0, 1, 2, 3, 2, 1, 0]
-    cfg2 = ControllerConfig(mode='paper-identified', **LITERAL)  # confirm_cycles = 2
+    cfg2 = ControllerConfig(mode='paper-identified', **LITERAL, confirm_cycles=2)
     assert run_mode_cycles(cfg2, [80.0, 80.0, 80.0, 40.0, 40.0], 'b') == [0, 2, 2, 2, 0]
 
 
@@ -150,7 +150,7 @@ def test_no_limit_cycle_under_jitter_between_two_levels():
     ks = run_mode_cycles(cfg, [61.0, 59.0] * 10, 'b')
     assert ks == [1] * 20
     # lateness quantised by the detector jittering 2 ms / 3 ms: confirmation keeps one level
-    cfg = ControllerConfig(mode='paper-sensorless', **LITERAL)
+    cfg = ControllerConfig(mode='paper-sensorless', **LITERAL, confirm_cycles=2)
     ks = run_mode_cycles(cfg, [2e-3, 2e-3] + [3e-3, 2e-3] * 10, 'e')
     assert ks == [0] + [1] * 21
     ks = run_mode_cycles(cfg, [3e-3, 3e-3] + [2e-3, 3e-3] * 10, 'e')
@@ -168,8 +168,8 @@ def test_open_loop_command_is_the_desired_command():
 
 
 def test_paper_identified_advances_both_edges_by_k():
-    outs, plant, sched = bench(ControllerConfig(mode='paper-identified', **LITERAL), n_cycles=4,
-                               b_hat=100.0)
+    outs, plant, sched = bench(ControllerConfig(mode='paper-identified', **LITERAL,
+                                                confirm_cycles=2), n_cycles=4, b_hat=100.0)
     rises, falls = command_edges(outs)
     # K=3 confirmed at the second update (confirm_cycles=2): cycles 1..3 advanced by 3 samples
     assert rises[:4] == [20, 137, 257, 377] and falls[:4] == [60, 177, 297, 417]
@@ -194,7 +194,8 @@ def test_kts_max_caps_k_and_reports_saturation():
 
 
 def test_paper_sensorless_settles_and_reports_e_timing():
-    outs, plant, sched = bench(ControllerConfig(mode='paper-sensorless', **LITERAL), n_cycles=12,
+    outs, plant, sched = bench(ControllerConfig(mode='paper-sensorless', **LITERAL,
+                                                confirm_cycles=2), n_cycles=12,
                                d_open=9, d_close=8)
     ks = [o.k for o in outs if o.cycle_updated]
     # lateness 3 ms open and close (mean 3 ms) -> K = 2, confirmed at the 3rd update, then fixed

@@ -63,10 +63,11 @@ and above the limit. Hysteresis ``h`` (``b_hysteresis`` / ``e_hysteresis_s``): K
 threshold is reached, but falls from ``K`` only when ``x < t_K - h`` (to the highest level whose
 lowered threshold ``t_i - h`` is still reached). The comparison tolerance is 1e-9 in the table's
 unit (absorbs float rounding of differences of sample times, e.g. 9 ms - 6 ms). The result is
-capped by ``k_max`` and by ``(K Ts)max = kts_max_s`` (``K <= floor(kts_max_s / Ts)``); a capped
+capped by ``k_max`` and by ``(K Ts)max = kts_max_s`` (``K <= floor(kts_max_s / advance_per_k_s)``); a capped
 result sets ``saturated``. A new K is taken only after the mapping has asked for it at
-``confirm_cycles`` consecutive updates (default 2: a one-cycle outlier or a measurement that
-jitters by one sample between two levels never changes K; 1 = immediately).
+``confirm_cycles`` consecutive updates (default 1: K follows the table every cycle, as the
+paper updates it; 2 makes a one-cycle outlier or a measurement that jitters by one sample
+between two levels never change K, for noisy sensors).
 
 RPM limit: at an update where the previewed cycle's rpm exceeds ``rpm_limit`` (default 1000), all
 advances are 0 (K = 0), ``rpm_limited`` is set and ``reason`` says so; the improved integrators
@@ -105,7 +106,7 @@ CONTROLLER_SPECS = spec_table([
               low=0.0),
     ParamSpec('b_hysteresis', 2.0, 'N s/m', 'hysteresis of the b_hat mapping', low=0.0),
     ParamSpec('e_hysteresis_s', 0.5e-3, 's', 'hysteresis of the E_timing mapping', low=0.0),
-    ParamSpec('confirm_cycles', 2, '1',
+    ParamSpec('confirm_cycles', 1, '1',
               'consecutive updates a new K must be asked for before it is taken', low=1.0),
     ParamSpec('sensorless_combine', 'mean', '1',
               'how paper-sensorless combines opening and closing lateness',
@@ -177,7 +178,7 @@ class ControllerConfig(SpecConfig):
     e_table_s: Tuple[float, ...] = (0.0, 1e-3, 3e-3, 5e-3)
     b_hysteresis: float = 2.0
     e_hysteresis_s: float = 0.5e-3
-    confirm_cycles: int = 2
+    confirm_cycles: int = 1
     sensorless_combine: str = 'mean'
     improved_max_advance_s: float = 12e-3
     improved_max_retard_s: float = 12e-3
