@@ -36,7 +36,8 @@ from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence
 from builtin_interfaces.msg import Time
 from ceva_ros.core.paramspec import ParamSpec
 from ceva_ros.ros import topics
-from ceva_ros.ros.codec import InputRefused, JointCodec, read_stamp, SIGNAL_FIELDS
+from ceva_ros.ros.codec import (
+    InputRefused, JointCodec, read_stamp, SIGNAL_FIELDS, TimeReferenceCodec)
 from ceva_ros.ros.params import SpecParameters
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 import rclpy
@@ -307,8 +308,7 @@ class CevaNode(Node):
         self._pending: deque = deque()
         self._last_done: Optional[int] = None
         self._first_step: Optional[int] = None
-        self._ack_msg = TimeReference()
-        self._ack_msg.source = self.fqn
+        self._ack_codec = TimeReferenceCodec(self.fqn)
         self._ack_pub = None
         self._timer = None
         self._started = False
@@ -384,7 +384,7 @@ class CevaNode(Node):
                 self.bus.subscribe(t.name, self._on_step)
             else:
                 self._step_sub = self.create_subscription(
-                    t.msg_type, t.name, self._on_step, topics.LOCKSTEP_QOS)
+                    t.msg_type, t.name, self._on_step, topics.LOCKSTEP_QOS, raw=True)
         else:
             self._timer = self.create_timer(self.Ts, self._on_timer)
 
@@ -486,10 +486,18 @@ class CevaNode(Node):
 
     # --- lockstep -------------------------------------------------------------------------------
     def _on_step(self, msg) -> None:
-        k = (stamp_ns(msg.clock) + self.ts_ns // 2) // self.ts_ns
+        if type(msg) is bytes:
+            try:
+                sec, nsec = read_stamp(msg)
+            except InputRefused:
+                return
+            ns = sec * NS_PER_S + nsec
+        else:
+            ns = stamp_ns(msg.clock)
+        k = (ns + self.ts_ns // 2) // self.ts_ns
         if self._last_done is not None and k <= self._last_done:
-            if k == self._last_done:
-                self._ack(k)  # the clock re-sent the step: our ack may have been lost
+            # the clock re-sent a step we have done: our ack may have been lost
+            self._ack(self._last_done)
             return
         if self._pending and k <= self._pending[-1]:
             return
@@ -522,9 +530,8 @@ class CevaNode(Node):
             self._ack(k)
 
     def _ack(self, k: int) -> None:
-        stamp_of(k, self.ts_ns, self._ack_msg.header.stamp)
-        stamp_of(k, self.ts_ns, self._ack_msg.time_ref)
-        self._ack_pub.publish(self._ack_msg)
+        sec, nsec = divmod(k * self.ts_ns, NS_PER_S)
+        self._ack_pub.publish(self._ack_codec.pack(sec, nsec, sec, nsec))
 
     def lockstep_waiting_for(self) -> List[str]:
         """Lockstep: input topics whose ``k - 1`` sample the pending step still waits for."""

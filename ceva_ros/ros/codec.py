@@ -34,6 +34,8 @@ _HDR = len(CDR_HEADER)
 _STAMP = struct.Struct('<iI')
 _U32 = struct.Struct('<I')
 _STAMP_OFFSET = _HDR
+#: TimeReference with an empty frame_id up to the source length: stamp, frame_id, time_ref.
+_TIME_REF = struct.Struct('<iIIBxxxiII')
 #: JointState fields after the names, in wire order.
 JOINT_FIELDS = ('position', 'velocity', 'effort')
 
@@ -323,12 +325,18 @@ class TimeReferenceCodec:
     def unpack(data: bytes) -> Tuple[int, int, int, int, str]:
         """Return ``(sec, nsec, ref_sec, ref_nsec, source)``; :class:`InputRefused` if broken."""
         try:
+            if data[:4] == CDR_HEADER and _U32.unpack_from(data, 12)[0] == 1:
+                # empty frame_id (every writer of ours): fixed offsets
+                sec, nsec, _, _, ref_sec, ref_nsec, n = _TIME_REF.unpack_from(data, _HDR)
+                end = _HDR + _TIME_REF.size + n
+                if n >= 1 and len(data) >= end and data[end - 1] == 0:
+                    return sec, nsec, ref_sec, ref_nsec, data[end - n:end - 1].decode('utf-8')
             r = _Reader(data)
             sec, nsec = r.stamp()
             r.string()
             ref_sec, ref_nsec = r.stamp()
             source = r.string()
-        except (struct.error, TypeError, IndexError, OverflowError):
+        except (struct.error, TypeError, IndexError, OverflowError, UnicodeDecodeError):
             raise InputRefused(MALFORMED) from None
         return sec, nsec, ref_sec, ref_nsec, source
 

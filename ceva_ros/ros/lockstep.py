@@ -11,11 +11,22 @@ Protocol (topics in :mod:`ceva_ros.ros.topics`):
    exactly the inputs of sample ``k - 1``, as the offline bench loop does. It publishes its
    outputs stamped ``k`` and then acknowledges on ``/lockstep/ack`` (``sensor_msgs/
    TimeReference``: header.stamp = ``k * Ts``, source = node FQN).
-3. When every expected node has acknowledged ``k``, the clock publishes ``k + 1``.
+3. Pipelined by a window of ``W`` steps (:data:`WINDOW`; 1 on the in-process bus and until
+   the first step is complete, so that every node has matched the step topic): the clock
+   keeps the steps ``k .. k + W - 1`` published, where ``k`` is the lowest step not yet
+   acknowledged by every expected node; when ``k`` completes it publishes ``k + W``. A node
+   runs its queued steps in order, each as soon as its inputs stamped ``k - 1`` are there, so
+   the data dependencies alone order the work (nodes run in parallel, steps overlap) and every
+   tick still sees exactly the inputs of sample ``k - 1``: the results do not depend on ``W``
+   or on timing. An acknowledgement of ``k`` means "every step up to ``k`` done" (the clock
+   keeps each node's highest).
 4. If the acknowledgements of ``k`` do not all arrive within ``ack_timeout_s`` (0.1 s while no
-   acknowledgement at all has arrived yet: discovery), the clock re-sends step ``k``; a node that
-   has done ``k`` already re-acknowledges it and does nothing else, so a lost message delays
-   the graph but never changes its results.
+   acknowledgement at all has arrived yet: discovery), the clock re-sends the published steps
+   from ``k``; a node that has done a re-sent step already re-acknowledges its last step and
+   does nothing else, so a lost message delays the graph but never changes its results.
+
+Step and acknowledgement travel as the CDR bytes of :mod:`ceva_ros.ros.codec` (ordinary
+``rosgraph_msgs/Clock`` / ``sensor_msgs/TimeReference`` on the wire; no message objects).
 
 The 1 kHz signals are transient_local (lockstep subscribers too), so a subscriber that matched
 late still receives the first samples: no result depends on how fast discovery was. The step
@@ -27,7 +38,8 @@ from typing import Dict, Iterable, Optional, Set, Union
 
 from ceva_ros.core.paramspec import ParamSpec
 from ceva_ros.ros import topics
-from ceva_ros.ros.base_node import NS_PER_S, stamp_ns, stamp_of
+from ceva_ros.ros.base_node import NS_PER_S, stamp_ns
+from ceva_ros.ros.codec import ClockCodec, InputRefused, TimeReferenceCodec
 from ceva_ros.ros.params import SpecParameters
 from rclpy.clock import Clock as RclClock, ClockType
 from rclpy.node import Node
@@ -37,6 +49,10 @@ from sensor_msgs.msg import TimeReference
 
 #: Bus mode: steps run back to back in-process before the executor gets a turn.
 BUS_BATCH = 20
+
+#: Steps published ahead of the lowest unfinished one (DDS transport; the bus uses 1). Well
+#: below the signals' keep_last depth (100), so no reader can fall out of a writer's history.
+WINDOW = 8
 
 CLOCK_SPECS = (
     ParamSpec('Ts', 1e-3, 's', 'sample time Ts of the graph (Table 1)', low=1e-5, high=1.0,
@@ -58,14 +74,17 @@ class LockstepClock(Node):
     The lockstep clock node (also used in-process by the harness).
 
     ``expected`` is either a number of distinct acknowledging nodes or the set of their FQNs.
+    ``window``: steps kept published ahead (default :data:`WINDOW`; 1 with a ``bus``).
     ``run(n)`` lets it advance ``n`` more steps; ``done`` is True when the last allowed step has
     been acknowledged by all. Statistics: ``steps`` completed, ``resends``.
     """
 
     def __init__(self, node_name: str = 'lockstep_clock',
-                 expected: Optional[Union[int, Iterable[str]]] = None, bus=None, **kwargs):
+                 expected: Optional[Union[int, Iterable[str]]] = None, bus=None,
+                 window: Optional[int] = None, **kwargs):
         super().__init__(node_name, **kwargs)
         self.bus = bus
+        self.window = 1 if bus is not None else max(1, WINDOW if window is None else window)
         self.params = SpecParameters(self, CLOCK_SPECS).values
         self.Ts = self.params['Ts']
         self.ts_ns = int(round(self.Ts * NS_PER_S))
@@ -86,11 +105,11 @@ class LockstepClock(Node):
         self.resends = 0
         self.published = False
         self.future: Optional[Future] = None
-        self.acks: Dict[int, Set[str]] = {}
+        self.done_by: Dict[str, int] = {}  # highest step each node acknowledged
+        self.sent = self.k - 1  # highest step published
         self.sources: Set[str] = set()
         self._steady = RclClock(clock_type=ClockType.STEADY_TIME)
         self._sent_ns = 0
-        self._step_msg = Clock()
         self._step_pub = self.create_publisher(
             Clock, topics.topic('lockstep_step').name, topics.LOCKSTEP_QOS)
         self._next = None
@@ -112,7 +131,7 @@ class LockstepClock(Node):
         else:
             self._ack_sub = self.create_subscription(
                 TimeReference, topics.topic('lockstep_ack').name, self._on_ack,
-                topics.LOCKSTEP_QOS)
+                topics.LOCKSTEP_QOS, raw=True)
         timeout = self.params['ack_timeout_s']
         self._ack_timeout_ns = int(timeout * NS_PER_S)
         self._watchdog = self.create_timer(
@@ -134,42 +153,59 @@ class LockstepClock(Node):
             self.future.set_result(self.k)
         if self.limit is None or self.k > self.limit:
             self.limit = self.k + n - 1
-            if n > 0:
-                self._publish(self.k)
         else:
             self.limit += n
+        self._release()
         return self.future
 
     def start(self) -> None:
         """Publish the first step (the node executable calls this at start-up)."""
-        if self.limit is None or self.k <= self.limit:
-            self._publish(self.k)
+        self._release()
+
+    def _release(self) -> None:
+        """Publish the steps of the window not yet published (up to ``limit``)."""
+        last = self.k + (self.window if self.steps else 1) - 1
+        if self.limit is not None:
+            last = min(last, self.limit)
+        while self.sent < last:
+            self._publish(self.sent + 1)
 
     def _publish(self, k: int) -> None:
-        stamp_of(k, self.ts_ns, self._step_msg.clock)
-        self._step_pub.publish(self._step_msg)
+        data = ClockCodec.pack(*divmod(k * self.ts_ns, NS_PER_S))
+        self._step_pub.publish(data)
         if self._clock_pub is not None:
-            self._clock_pub.publish(self._step_msg)
+            self._clock_pub.publish(data)
+        self.sent = max(self.sent, k)
         self.published = True
         self._sent_ns = self._steady.now().nanoseconds
 
-    def _complete(self, got: Set[str]) -> bool:
+    def _complete(self, k: int) -> bool:
+        done = self.done_by
         if self.expected_names is not None:
-            return self.expected_names <= got
-        return len(got) >= self.expected_count
+            return all(done.get(n, -1) >= k for n in self.expected_names)
+        return sum(1 for v in done.values() if v >= k) >= self.expected_count
 
-    def _on_ack(self, msg: TimeReference) -> None:
-        k = (stamp_ns(msg.header.stamp) + self.ts_ns // 2) // self.ts_ns
-        if k != self.k:
-            return  # a re-acknowledgement of a finished step
-        got = self.acks.setdefault(k, set())
-        got.add(msg.source)
-        self.sources.add(msg.source)
-        if not self._complete(got):
+    def _on_ack(self, msg) -> None:
+        if type(msg) is bytes:
+            try:
+                sec, nsec, _, _, source = TimeReferenceCodec.unpack(msg)
+            except InputRefused:
+                return
+            ns = sec * NS_PER_S + nsec
+        else:
+            ns, source = stamp_ns(msg.header.stamp), msg.source
+        k = (ns + self.ts_ns // 2) // self.ts_ns
+        if source not in self.sources:
+            self.sources.add(source)
+        if k <= self.done_by.get(source, -1):
+            return  # a re-acknowledgement
+        self.done_by[source] = k
+        if k < self.k or not self._complete(self.k):
             return
-        del self.acks[k]
-        self.steps += 1
-        self.k = k + 1
+        while self._complete(self.k) and (self.limit is None or self.k <= self.limit):
+            self.steps += 1
+            self.k += 1
+            self._sent_ns = self._steady.now().nanoseconds
         if self.limit is None or self.k <= self.limit:
             if self._next is not None:
                 self._batch += 1
@@ -177,20 +213,18 @@ class LockstepClock(Node):
                     self._batch = 0
                     self._next.reset()
                     return
-            self._publish(self.k)
+            self._release()
         elif self.future is not None and not self.future.done():
             self.future.set_result(self.k)
 
     def _publish_next(self) -> None:
         self._next.cancel()
-        if (self.limit is None or self.k <= self.limit) and not self.acks.get(self.k):
-            self._publish(self.k)
+        self._release()
 
     def missing(self) -> Set[str]:
         """Return the expected nodes (FQNs, when known) that have not acknowledged the step."""
-        got = self.acks.get(self.k, set())
         names = self.expected_names if self.expected_names is not None else self.sources
-        return set(names) - got
+        return {n for n in names if self.done_by.get(n, -1) < self.k}
 
     def _on_watchdog(self) -> None:
         if not self.published or self.done:
@@ -200,7 +234,8 @@ class LockstepClock(Node):
             timeout = min(timeout, NS_PER_S // 10)
         if self._steady.now().nanoseconds - self._sent_ns > timeout:
             self.resends += 1
-            self._publish(self.k)
+            for k in range(self.k, self.sent + 1):
+                self._publish(k)
 
 
 def spin_until(executor, condition, timeout_s: float, step_s: float = 0.05) -> bool:
