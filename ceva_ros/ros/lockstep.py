@@ -19,7 +19,9 @@ Protocol (topics in :mod:`ceva_ros.ros.topics`):
    the data dependencies alone order the work (nodes run in parallel, steps overlap) and every
    tick still sees exactly the inputs of sample ``k - 1``: the results do not depend on ``W``
    or on timing. An acknowledgement of ``k`` means "every step up to ``k`` done" (the clock
-   keeps each node's highest).
+   keeps each node's highest); a node acknowledges every
+   :data:`ceva_ros.ros.base_node.LOCKSTEP_ACK_EVERY`-th step and whenever it has run every
+   step it received (so the last published step is always acknowledged: no deadlock).
 4. If the acknowledgements of ``k`` do not all arrive within ``ack_timeout_s`` (0.1 s while no
    acknowledgement at all has arrived yet: discovery), the clock re-sends the published steps
    from ``k``; a node that has done a re-sent step already re-acknowledges its last step and
@@ -34,6 +36,7 @@ and ack topics are volatile, so a stale clock or node of another run cannot repl
 this one (still: one lockstep graph per ROS domain).
 """
 
+import time
 from typing import Dict, Iterable, Optional, Set, Union
 
 from ceva_ros.core.paramspec import ParamSpec
@@ -202,10 +205,12 @@ class LockstepClock(Node):
         self.done_by[source] = k
         if k < self.k or not self._complete(self.k):
             return
-        while self._complete(self.k) and (self.limit is None or self.k <= self.limit):
+        while True:  # self.k is complete
             self.steps += 1
             self.k += 1
-            self._sent_ns = self._steady.now().nanoseconds
+            if (self.limit is not None and self.k > self.limit) or not self._complete(self.k):
+                break
+        self._sent_ns = self._steady.now().nanoseconds
         if self.limit is None or self.k <= self.limit:
             if self._next is not None:
                 self._batch += 1
@@ -245,10 +250,9 @@ def spin_until(executor, condition, timeout_s: float, step_s: float = 0.05) -> b
     Always with a finite ``spin_once`` timeout (the EventsExecutor otherwise hangs). Returns
     the final value of ``condition()``.
     """
-    steady = RclClock(clock_type=ClockType.STEADY_TIME)
-    end = steady.now().nanoseconds + int(timeout_s * NS_PER_S)
+    end = time.monotonic_ns() + int(timeout_s * NS_PER_S)  # rclpy's STEADY_TIME clock
     while not condition():
-        if steady.now().nanoseconds > end:
+        if time.monotonic_ns() > end:
             return bool(condition())
         executor.spin_once(timeout_sec=step_s)
     return True
