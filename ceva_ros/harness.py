@@ -212,7 +212,7 @@ class Graph:
     def __init__(self, scenario: Scenario, mode: str = 'lockstep', single_process: bool = False,
                  namespace: str = '/ceva', domain_id: Optional[int] = None, bus: bool = False,
                  discovery_timeout_s: float = 30.0, log=None, latency: bool = False,
-                 extra_subscribers: int = 0):
+                 extra_subscribers: int = 0, replace: Optional[Dict[str, Any]] = None):
         if mode not in ('lockstep', 'realtime'):
             raise ValueError(f'parameter mode={mode!r} not allowed: one of lockstep, realtime')
         self.scenario = scenario
@@ -225,6 +225,8 @@ class Graph:
         self.discovery_timeout_s = discovery_timeout_s
         self.latency = latency
         self.extra_subscribers = extra_subscribers
+        # short node name -> factory (one process) or command list (one process per node)
+        self.replace = dict(replace or {})
         self.log = log or (lambda text: None)
         self.reference = reference_for(scenario)
         self.params = node_params(scenario, mode, self.reference)
@@ -264,7 +266,8 @@ class Graph:
                 if self.use_bus:
                     from ceva_ros.ros.bus import LocalBus
                     self.bus = LocalBus()
-                self.nodes = build_valve(self.context, self.namespace, self.params, bus=self.bus)
+                self.nodes = build_valve(self.context, self.namespace, self.params, bus=self.bus,
+                                         replace=self.replace)
                 for n in self.nodes:
                     self.executor.add_node(n)
             else:
@@ -290,8 +293,12 @@ class Graph:
         for exe, stem, short in NODE_EXECUTABLES:
             values = dict(self.params.get('*', {}))
             values.update(self.params.get(short, {}))
-            cmd = [sys.executable, '-m', f'ceva_ros.nodes.{exe}', '--ros-args',
-                   '--params-file', os.path.join(cfg, f'{stem}.yaml')]
+            if short in self.replace:  # the user's own node: its command, the -p overrides
+                cmd = list(self.replace[short]) + ['--ros-args']
+                values = dict(self.params.get('*', {}))
+            else:
+                cmd = [sys.executable, '-m', f'ceva_ros.nodes.{exe}', '--ros-args',
+                       '--params-file', os.path.join(cfg, f'{stem}.yaml')]
             for name, value in values.items():
                 cmd += _ros_arg(name, value)
             cmd += ['-r', f'__ns:={self.namespace}']

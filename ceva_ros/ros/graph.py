@@ -39,14 +39,19 @@ def overrides(values: Dict[str, Any]) -> List[Parameter]:
 
 
 def build_valve(context, namespace: str = '',
-                params: Optional[Dict[str, Dict[str, Any]]] = None, bus=None) -> list:
+                params: Optional[Dict[str, Dict[str, Any]]] = None, bus=None,
+                replace: Optional[Dict[str, Any]] = None) -> list:
     """
     Build the six nodes of one valve under ``namespace`` (a ValueError names a bad value).
 
     ``bus``: a :class:`ceva_ros.ros.bus.LocalBus` shared by every node of the process.
+    ``replace``: short name -> factory of a node that takes that block's place (a user's own
+    controller, say); called like the others, ``factory(context=, namespace=,
+    parameter_overrides=[, bus=])``.
     """
     params = params or {}
     factories = node_factories()
+    factories.update(replace or {})
     nodes = []
     try:
         for name in VALVE_NODES:
