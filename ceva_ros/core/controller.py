@@ -64,8 +64,8 @@ threshold is reached, but falls from ``K`` only when ``x < t_K - h`` (to the hig
 lowered threshold ``t_i - h`` is still reached). The comparison tolerance is 1e-9 in the table's
 unit (absorbs float rounding of differences of sample times, e.g. 9 ms - 6 ms). The result is
 capped by ``k_max`` and by ``(K Ts)max = kts_max_s``
-(``K <= floor(kts_max_s / advance_per_k_s)``); a capped result sets ``saturated``. A new K is taken only after the mapping has asked for it at
-``confirm_cycles`` consecutive updates (default 1: K follows the table every cycle, as the
+(``K <= floor(kts_max_s / advance_per_k_s)``); a capped result sets ``saturated``. A new K is
+taken only after the mapping has asked for it at ``confirm_cycles`` consecutive updates (default 1: K follows the table every cycle, as the
 paper updates it; 2 makes a one-cycle outlier or a measurement that jitters by one sample
 between two levels never change K, for noisy sensors).
 
