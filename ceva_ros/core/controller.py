@@ -65,9 +65,10 @@ lowered threshold ``t_i - h`` is still reached). The comparison tolerance is 1e-
 unit (absorbs float rounding of differences of sample times, e.g. 9 ms - 6 ms). The result is
 capped by ``k_max`` and by ``(K Ts)max = kts_max_s``
 (``K <= floor(kts_max_s / advance_per_k_s)``); a capped result sets ``saturated``. A new K is
-taken only after the mapping has asked for it at ``confirm_cycles`` consecutive updates (default 1: K follows the table every cycle, as the
-paper updates it; 2 makes a one-cycle outlier or a measurement that jitters by one sample
-between two levels never change K, for noisy sensors).
+taken only after the mapping has asked for it at ``confirm_cycles`` consecutive updates
+(default 1: K follows the table every cycle, as the paper updates it; 2 makes a one-cycle
+outlier or a measurement that jitters by one sample between two levels never change K, for
+noisy sensors).
 
 RPM limit: at an update where the previewed cycle's rpm exceeds ``rpm_limit`` (default 1000), all
 advances are 0 (K = 0), ``rpm_limited`` is set and ``reason`` says so; the improved integrators
