@@ -283,6 +283,7 @@ class CevaPlant:
             self._temp = t
             self._P = self._build_vector(t)
             self._lin = None
+            self._partials = {}
 
     def damping_b(self, temp_c: Optional[float] = None) -> float:
         """b(T) of the simplified model (eq 1): b_40 (nu(T)/nu_40)^e, N s/m (Figure 9)."""
@@ -505,10 +506,18 @@ class CevaPlant:
         return self._output(t_end, ev)
 
     def _linear_partial(self, span: float) -> Tuple[np.ndarray, np.ndarray]:
+        # the split spans of a step repeat (the servo delay is fixed at one temperature)
+        key = (round(span, 15), self._temp)
+        hit = self._partials.get(key)
+        if hit is not None:
+            return hit
         saved = self._lin
         self._lin = None
         out = self.linear_matrices(span)
         self._lin = saved
+        if len(self._partials) > 64:
+            self._partials.clear()
+        self._partials[key] = out
         return out
 
 
