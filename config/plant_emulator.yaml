@@ -99,7 +99,7 @@
     # b(T) = b_40 (nu/nu_40)^e; 0.267 gives 80 N s/m at -3 degC (Figure 9) [1], [0, 2]
     linear_b_visc_exponent: 0.267
     # internal sub-steps per sample (nonlinear model) [1], [1, 10000]
-    substeps: 16
+    substeps: 14
     laser:
       # quantisation step of the measured lift x_m (0 = ideal) [m], [0, inf) m
       resolution_m: 0.0

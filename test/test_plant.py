@@ -242,3 +242,19 @@ def test_profiles():
     assert PlantParams.profile('effective') == PlantParams()
     with pytest.raises(ValueError, match='profile'):
         PlantParams.profile('nope')
+
+
+@pytest.mark.parametrize('snubber,expected', [(False, 1), (True, 0)])
+def test_bounce_count_does_not_depend_on_step_size(snubber, expected):
+    # a rebound off the seat lasts ~40 us, less than a sub-step: its apex comes from the
+    # sub-step's interpolant, so the count is the same for 1 ms samples and 20 us samples
+    counts = []
+    for period, substeps in ((1e-3, 14), (1e-3, 40), (2e-5, 1)):
+        plant = CevaPlant(PlantParams(snubber_enabled=snubber, substeps=substeps),
+                          oil_temp_c=40.0)
+        n = int(round(0.08 / period))
+        for i in range(n):
+            t = i * period
+            plant.update(t, period, 12.0 if 0.005 <= t < 0.040 else 0.0)
+        counts.append(plant.state.bounces)
+    assert counts == [expected] * 3

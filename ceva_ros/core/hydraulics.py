@@ -46,7 +46,8 @@ MODE_FREE, MODE_SEAT, MODE_TOP = 0, 1, 2
 TRANSIENT_SPOOL = 0.02
 TRANSIENT_REFINE = 4
 
-# A rebound off the seat counts as a bounce once the valve clears this height (m).
+# A rebound off the seat counts as a bounce once the valve clears this height (m); the apex of
+# a rebound is taken from the sub-step's cubic Hermite (a rebound can be shorter than a step).
 BOUNCE_HEIGHT = 10e-6
 
 # Newton scaling of the state components (m, m/s, Pa, Pa, 1): finite-difference steps use
@@ -341,6 +342,21 @@ def _hermite_root(x0, v0, x1, v1, h, level):
 
 
 @njit(cache=True)
+def _hermite_max(x0, v0, x1, v1, h, upto):
+    """Largest value of the cubic Hermite of (x, v) over [0, upto] of a step h (16 samples)."""
+    best = x0
+    for i in range(1, 17):
+        th = upto * i / 16.0
+        t2 = th * th
+        t3 = t2 * th
+        xm = ((2 * t3 - 3 * t2 + 1) * x0 + (t3 - 2 * t2 + th) * h * v0
+              + (-2 * t3 + 3 * t2) * x1 + (t3 - t2) * h * v1)
+        if xm > best:
+            best = xm
+    return best
+
+
+@njit(cache=True)
 def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
     """
     Advance the state over ``h_total`` seconds in ``nsub`` sub-steps with stop events.
@@ -380,6 +396,9 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
             if hit_seat or hit_top:
                 level = 0.0 if hit_seat else xmax
                 th = _hermite_root(y[0], y[1], y1[0], y1[1], h, level)
+                if ev[7] > 0.5 and _hermite_max(y[0], y[1], y1[0], y1[1], h, th) > BOUNCE_HEIGHT:
+                    ev[3] += 1.0  # the rebound cleared the bounce height before this impact
+                    ev[7] = 0.0
                 hc = th * h
                 if hc > 1e-12:
                     yc[:] = trbdf2_step(y, mode, s_tgt, P, hc, W, lu, piv, jac)
@@ -411,15 +430,15 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
                         mode = MODE_TOP
                 y[:] = yc
                 continue
+            if ev[7] > 0.5 and _hermite_max(y[0], y[1], y1[0], y1[1], h, 1.0) > BOUNCE_HEIGHT:
+                ev[3] += 1.0  # a rebound that cleared the bounce height
+                ev[7] = 0.0
             y[:] = y1
             t += h
             if y[1] > ev[8]:
                 ev[8] = y[1]
             if y[1] < ev[9]:
                 ev[9] = y[1]
-            if ev[7] > 0.5 and y[0] > BOUNCE_HEIGHT:
-                ev[3] += 1.0
-                ev[7] = 0.0
         else:
             # held on a stop: release when the net force turns away from the stop
             f0 = net_force(y[0], 0.0, y[2], y[3], P)

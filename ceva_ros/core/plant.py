@@ -20,7 +20,7 @@ servo valve over [t, t + period) after the servo's pure delay.
 import copy
 from dataclasses import dataclass, field, fields, replace
 import math
-from typing import List, Optional, Tuple
+from typing import List, NamedTuple, Optional, Tuple
 
 from ceva_ros.core import hydraulics as hy
 from ceva_ros.core.oil import OilModel
@@ -111,7 +111,7 @@ PLANT_SPECS = spec_table([
     ParamSpec('linear_b_visc_exponent', 0.267, '1', 'b(T) = b_40 (nu/nu_40)^e; 0.267 gives '
               '80 N s/m at -3 degC (Figure 9)', low=0.0, high=2.0),
     # numerics
-    ParamSpec('substeps', 16, '1', 'internal sub-steps per sample (nonlinear model)',
+    ParamSpec('substeps', 14, '1', 'internal sub-steps per sample (nonlinear model)',
               low=1, high=10000),
 ])
 
@@ -211,13 +211,13 @@ class PlantParams:
         return self.area_1_m2 - math.pi / 4.0 * self.rod_diameter_m ** 2
 
 
-@dataclass(frozen=True)
-class PlantOutput:
+class PlantOutput(NamedTuple):
     """
     What the plant gives after one sample (truth, not a sensor reading).
 
     Event fields are nan unless the event happened during this sample; their times are exact
-    (sub-sample) times in seconds on the caller's time axis.
+    (sub-sample) times in seconds on the caller's time axis. (A NamedTuple: immutable, and
+    cheap to build at 1 kHz.)
     """
 
     time: float
