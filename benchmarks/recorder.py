@@ -86,6 +86,9 @@ def graph_main(args):
     executor = EventsExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
+    if args.graph == 'real':
+        from ceva_ros.ros.base_node import tune_gc
+        tune_gc()  # as the node executables do
     t0 = time.monotonic()
     print(json.dumps({'go': ready}), flush=True)
     while time.monotonic() - t0 < args.duration:

@@ -283,6 +283,9 @@ class Graph:
                                            bus=self.bus)
                 self.executor.add_node(self.clock)
             self._wait_ready()
+            if self.single_process and self.mode == 'realtime':
+                from ceva_ros.ros.base_node import tune_gc
+                tune_gc()  # as every node executable does
         except BaseException:
             self.stop()
             raise

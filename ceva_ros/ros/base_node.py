@@ -624,11 +624,15 @@ def tune_gc() -> None:
     Keep Python's garbage collector out of the 1 kHz loop (ros-wheels.md: 155 ms stalls).
 
     Everything allocated during start-up is frozen (never scanned again) and the thresholds of
-    the older generations are raised, so a collection only scans the few young objects.
+    the older generations are raised, so a collection only scans the few young objects. The
+    oldest generation is never collected automatically: with the former threshold (1,000) a
+    full collection came every ~2 min of a 1 kHz graph and stalled it for > 20 ms (seen as
+    ``servo_command_lost`` in a 10 min recorder benchmark). The hot paths allocate no
+    reference cycles, so nothing accumulates there.
     """
     gc.collect()
     gc.freeze()
-    gc.set_threshold(10_000, 50, 1_000)
+    gc.set_threshold(10_000, 50, 1_000_000_000)
 
 
 def run_node(node_factory: Callable[..., Node], args: Optional[List[str]] = None) -> int:
