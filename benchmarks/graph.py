@@ -50,11 +50,12 @@ def pct(values, q):
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
-def realtime(layout: str, duration: float, ts: float = 1e-3) -> dict:
+def realtime(layout: str, duration: float, ts: float = 1e-3, watch=WATCHED) -> dict:
     """Run the graph in real time for ``duration`` s; return per-node and per-topic figures."""
     sc = Scenario(oil_temp_c=20.0, cycles=10, controller='paper-sensorless')
     single = layout == 'one-process'
-    g = Graph(sc, 'realtime', single_process=single, namespace='/bench', latency=True)
+    g = Graph(sc, 'realtime', single_process=single, namespace='/bench', latency=True,
+              watch=watch)
     with g:
         pids = [p.pid for p in g.procs] if not single else [os.getpid()]
         cpu0 = [cpu_seconds(p) for p in pids]
@@ -87,7 +88,7 @@ def realtime(layout: str, duration: float, ts: float = 1e-3) -> dict:
                 nodes.setdefault(f'/bench/{exe}', {})['cpu_pct'] = 100.0 * (b - a) / wall
         topics = {}
         k0 = g.k0
-        for key in WATCHED:
+        for key in watch:
             ks = sorted(k for k in g.collector.raw[key] if k >= k0)
             span = (ks[-1] - ks[0] + 1) if ks else 0
             lat = [x / 1e6 for x in g.collector.arrivals.get(key, [])]
@@ -132,13 +133,18 @@ def main(argv=None) -> int:
     p.add_argument('--lockstep-samples', type=int, default=3000)
     p.add_argument('--skip-lockstep', action='store_true')
     p.add_argument('--json', action='store_true')
+    p.add_argument('--watch', default=','.join(WATCHED),
+                   help='signals the harness subscribes to (default: all seven the run '
+                        'reports need; e.g. servo_command for a light observer)')
     args = p.parse_args(argv)
+    watch = tuple(w.strip() for w in args.watch.split(',') if w.strip())
     print(f'settings: duration {args.duration:g} s per layout, layouts {args.layouts}, lockstep '
-          f'{args.lockstep_samples} samples, ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, '
+          f'{args.lockstep_samples} samples, harness watches {",".join(watch)}, '
+          f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, '
           f'discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, {os.cpu_count()} cores')
     out = {'realtime': [], 'lockstep': {}}
     for layout in args.layouts.split(','):
-        r = realtime(layout.strip(), args.duration)
+        r = realtime(layout.strip(), args.duration, watch=watch)
         out['realtime'].append(r)
         print_realtime(r)
     if not args.skip_lockstep:

@@ -127,7 +127,7 @@ def _stamp_k(msg, ts_ns: int) -> int:
 
 
 def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None,
-                    latency: bool = False):
+                    latency: bool = False, watch=WATCHED):
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
 
@@ -139,11 +139,11 @@ def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None
             self.ts_ns = int(round(ts * 1e9))
             # raw (serialized) samples by sample index; decoded only when the trace is built,
             # so that collecting 7 x 1 kHz signals costs the graph as little CPU as possible
-            self.raw: Dict[str, Dict[int, Any]] = {key: {} for key in WATCHED}
+            self.raw: Dict[str, Dict[int, Any]] = {key: {} for key in watch}
             self.diag: Dict[str, List[Dict[str, str]]] = {}
             self.arrivals: Dict[str, List[int]] = {}
             self.subs = []
-            for key in WATCHED:
+            for key in watch:
                 t = topics.topic(key)
                 store = self.raw[key]
                 if bus is not None:
@@ -180,7 +180,7 @@ def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None
         def data(self) -> Dict[str, Dict[int, tuple]]:
             """Decode the samples: (position, velocity, effort) tuples by sample index."""
             from rclpy.serialization import deserialize_message
-            for key in WATCHED:
+            for key in watch:
                 dec = self._decoded.setdefault(key, {})
                 cls = topics.topic(key).msg_type
                 for k, m in self.raw[key].items():
@@ -212,7 +212,8 @@ class Graph:
     def __init__(self, scenario: Scenario, mode: str = 'lockstep', single_process: bool = False,
                  namespace: str = '/ceva', domain_id: Optional[int] = None, bus: bool = False,
                  discovery_timeout_s: float = 30.0, log=None, latency: bool = False,
-                 extra_subscribers: int = 0, replace: Optional[Dict[str, Any]] = None):
+                 extra_subscribers: int = 0, replace: Optional[Dict[str, Any]] = None,
+                 watch=WATCHED):
         if mode not in ('lockstep', 'realtime'):
             raise ValueError(f'parameter mode={mode!r} not allowed: one of lockstep, realtime')
         self.scenario = scenario
@@ -227,6 +228,8 @@ class Graph:
         self.extra_subscribers = extra_subscribers
         # short node name -> factory (one process) or command list (one process per node)
         self.replace = dict(replace or {})
+        # signals the collector records (fewer: lighter, for benchmarks; results need all)
+        self.watch = tuple(watch)
         self.log = log or (lambda text: None)
         self.reference = reference_for(scenario)
         self.params = node_params(scenario, mode, self.reference)
@@ -273,7 +276,7 @@ class Graph:
             else:
                 self._start_processes()
             self.collector = _make_collector(self.context, self.namespace, ts, lockstep,
-                                             self.bus, self.latency)
+                                             self.bus, self.latency, self.watch)
             self.executor.add_node(self.collector)
             if lockstep:
                 from ceva_ros.ros.lockstep import LockstepClock
@@ -348,7 +351,7 @@ class Graph:
                 continue
             # the graph's own subscribers, the collector's, and the extra ones
             graph_subs = sum(1 for n in t.subscribers if n in GRAPH_NODES)
-            want = graph_subs + (t.key in WATCHED) + self.extra_subscribers
+            want = graph_subs + (t.key in self.watch) + self.extra_subscribers
             if self.collector.count_subscribers(f'{ns}/{t.name}') < want:
                 return False
         return True
@@ -410,12 +413,12 @@ class Graph:
                     progress(done, n)
             key = 'controller_status'
             spin_until(self.executor, lambda: self.collector.count(key) >= n
-                       and all(self.collector.count(k) >= n for k in WATCHED), 20.0)
+                       and all(self.collector.count(k) >= n for k in self.watch), 20.0)
             self.k0 = self.clock.k0
         else:
             # real time: the nodes tick on their own; collect until every watched signal has
             # n samples past the first sample all of them share
-            stores = [self.collector.raw[k] for k in WATCHED]
+            stores = [self.collector.raw[k] for k in self.watch]
 
             def enough():  # O(1) per signal: dicts keep insertion (= arrival) order
                 if self.k0 is None:
@@ -427,7 +430,7 @@ class Graph:
 
             def enough_with_progress():
                 ok = enough()
-                got = self.collector.count('controller_status')
+                got = self.collector.count(self.watch[0])
                 if progress is not None and got - last[0] >= 1000:
                     last[0] = got
                     progress(min(got, n), n)
@@ -449,6 +452,8 @@ class Graph:
 
         Samples missing in real time are filled with the last value received (and counted).
         """
+        if set(self.watch) != set(WATCHED):
+            raise ValueError('parameter watch: the trace needs every signal of WATCHED')
         ts = self.scenario.sample_time_s
         k0 = self.k0 or 0
         n = self.samples_run
