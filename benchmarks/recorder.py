@@ -26,6 +26,7 @@ import tempfile
 import time
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))  # a domain of its own
 
 
 def _cpu_seconds(pid):
