@@ -388,10 +388,9 @@ class CevaPlant:
         if not math.isfinite(command_v):
             command_v = 0.0
         tgt = self.spool_target(command_v)
-        if tgt != st.s_target or (st.pending and st.pending[-1][1] != tgt):
-            last = st.pending[-1][1] if st.pending else st.s_target
-            if tgt != last:
-                st.pending.append((time + self.servo_delay_s(), tgt))
+        last = st.pending[-1][1] if st.pending else st.s_target
+        if tgt != last:  # a command edge: the spool follows after the pure delay tau_delay
+            st.pending.append((time + self.servo_delay_s(), tgt))
         st.last_command_v = command_v
         if self.model == 'linear':
             return self._update_linear(time, period)
