@@ -98,10 +98,11 @@ def realtime(layout: str, duration: float, ts: float = 1e-3, watch=WATCHED) -> d
     return {'layout': layout, 'duration_s': wall, 'nodes': nodes, 'topics': topics}
 
 
-def lockstep(single: bool, bus: bool, samples: int) -> float:
+def lockstep(single: bool, bus: bool, samples: int, watch=WATCHED) -> float:
     """Lockstep samples per second for ``samples`` samples."""
     sc = Scenario(oil_temp_c=-3.0, cycles=10, controller='paper-sensorless')
-    with Graph(sc, 'lockstep', single_process=single, bus=bus, namespace='/lock') as g:
+    with Graph(sc, 'lockstep', single_process=single, bus=bus, namespace='/lock',
+               watch=watch) as g:
         g.run(samples=samples)
         return samples / g.wall_s
 
@@ -143,7 +144,7 @@ def main(argv=None) -> int:
           f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, '
           f'discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, {os.cpu_count()} cores')
     out = {'realtime': [], 'lockstep': {}}
-    for layout in args.layouts.split(','):
+    for layout in [x for x in args.layouts.split(',') if x.strip()]:
         r = realtime(layout.strip(), args.duration, watch=watch)
         out['realtime'].append(r)
         print_realtime(r)
@@ -152,7 +153,7 @@ def main(argv=None) -> int:
         for label, single, bus in (('one process, DDS', True, False),
                                    ('one process, in-process bus', True, True),
                                    ('one process per node', False, False)):
-            rate = lockstep(single, bus, args.lockstep_samples)
+            rate = lockstep(single, bus, args.lockstep_samples, watch)
             out['lockstep'][label] = rate
             print(f'{label:32s} {rate:10.0f}')
     if args.json:

@@ -411,9 +411,8 @@ class Graph:
                 done += step
                 if progress is not None:
                     progress(done, n)
-            key = 'controller_status'
-            spin_until(self.executor, lambda: self.collector.count(key) >= n
-                       and all(self.collector.count(k) >= n for k in self.watch), 20.0)
+            spin_until(self.executor, lambda: all(self.collector.count(k) >= n
+                                                  for k in self.watch), 20.0)
             self.k0 = self.clock.k0
         else:
             # real time: the nodes tick on their own; collect until every watched signal has
