@@ -625,10 +625,9 @@ def tune_gc() -> None:
 
     Everything allocated during start-up is frozen (never scanned again) and the thresholds of
     the older generations are raised, so a collection only scans the few young objects. The
-    oldest generation is never collected automatically: with the former threshold (1,000) a
-    full collection came every ~2 min of a 1 kHz graph and stalled it for > 20 ms (seen as
-    ``servo_command_lost`` in a 10 min recorder benchmark). The hot paths allocate no
-    reference cycles, so nothing accumulates there.
+    oldest generation is never collected automatically (a full collection of a large heap is a
+    pause of many milliseconds); the hot paths allocate no reference cycles, so nothing
+    accumulates there.
     """
     gc.collect()
     gc.freeze()
