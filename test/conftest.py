@@ -15,3 +15,18 @@ _prefix = sys.prefix
 if _prefix not in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
     os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join(
         p for p in (_prefix, os.environ.get('AMENT_PREFIX_PATH', '')) if p)
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture
+def context():
+    """Return a private rclpy Context for one test, shut down afterwards."""
+    import rclpy
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        rclpy.try_shutdown(context=ctx)

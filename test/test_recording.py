@@ -16,8 +16,6 @@ from ceva_ros.recording.recorder import Recorder
 from ceva_ros.recording.synthetic import (
     expected_joint_state, expected_time_reference, SyntheticPublishers)
 import pytest
-import rclpy
-from rclpy.context import Context
 from rosbags.rosbag2 import Reader
 import yaml
 
@@ -25,16 +23,6 @@ N = 400  # messages per topic (0.4 s at 1 kHz)
 JOINT = '/rec/valve/state'
 EVENTS = '/rec/events'
 OTHER = '/rec/other/state'
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    try:
-        yield ctx
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 def _reference(topic, k):

@@ -19,23 +19,11 @@ from ceva_ros.recording.process import RecorderProcess
 from ceva_ros.recording.synthetic import (
     expected_joint_state, expected_time_reference, SyntheticPublishers)
 import pytest
-import rclpy
-from rclpy.context import Context
 from rclpy.duration import Duration
 from rosbags.rosbag2 import Reader
 
 JOINT = '/proc_test/valve/state'
 EVENTS = '/proc_test/events'
-
-
-@pytest.fixture
-def context():
-    ctx = Context()
-    rclpy.init(context=ctx)
-    try:
-        yield ctx
-    finally:
-        rclpy.shutdown(context=ctx)
 
 
 def _publish(context, recorder, count):

@@ -11,18 +11,7 @@ from ceva_ros.ros.lockstep import LockstepClock
 from ceva_ros.ros.params import descriptor
 import pytest
 from rcl_interfaces.msg import ParameterType
-import rclpy
 from rclpy.parameter import Parameter
-
-
-@pytest.fixture
-def context():
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    try:
-        yield ctx
-    finally:
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_descriptor_from_spec():
