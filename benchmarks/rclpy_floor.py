@@ -13,6 +13,13 @@ p99.
     .venv/bin/python benchmarks/rclpy_floor.py --duration 30
     .venv/bin/python benchmarks/rclpy_floor.py --duration 30 --one-process
     .venv/bin/python benchmarks/rclpy_floor.py --duration 30 --work-us 40   # busy-wait per tick
+    .venv/bin/python benchmarks/rclpy_floor.py --lockstep 5000 [--one-process]
+
+``--lockstep N``: the lockstep protocol of :mod:`ceva_ros.ros.lockstep` reduced to its minimum,
+on the same topology: a clock node publishes step ``k`` (reliable), every node runs step ``k``
+once it has the step and every input stamped ``k - 1``, publishes its outputs stamped ``k`` and
+acknowledges; the clock keeps ``--window`` steps ahead of the lowest step not acknowledged by
+all. Printed: steps per second over ``N`` steps.
 """
 
 import argparse
@@ -101,6 +108,160 @@ def make_node(context, name, pubs, subs, work_ns):
     return node, st
 
 
+def make_lockstep_node(context, name, pubs, subs, on_ack=None):
+    """
+    One lockstep floor node; ``name == 'clock'`` makes the clock (``on_ack`` unused).
+
+    Returns (node, state); the clock's state has ``start(n)`` and ``done``.
+    """
+    from ceva_ros.ros import topics
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState, TimeReference
+    node = Node(name, context=context, namespace='/floor')
+    step_name, ack_name = topics.topic('lockstep_step').name, topics.topic('lockstep_ack').name
+    qos = topics.LOCKSTEP_QOS
+    step = struct.Struct('<4xq')
+    ack = struct.Struct('<4xqq')
+    if name == 'clock':
+        st = {'done_by': {}, 'k': 1, 'sent': 0, 'limit': 0, 'window': 1, 'nodes': on_ack}
+        pub = node.create_publisher(Clock, step_name, qos)
+
+        def release():
+            last = min(st['limit'], st['k'] + st['window'] - 1)
+            while st['sent'] < last:
+                st['sent'] += 1
+                pub.publish(step.pack(st['sent']))
+
+        def cb(data):
+            k, who = ack.unpack(data)
+            done = st['done_by']
+            done[who] = max(done.get(who, 0), k)
+            while st['k'] <= st['limit'] and len(done) == st['nodes'] and \
+                    min(done.values()) >= st['k']:
+                st['k'] += 1
+            release()
+        node.create_subscription(TimeReference, ack_name, cb, qos, raw=True)
+        st['release'] = release
+        st['pub'] = pub
+        return node, st
+    me = abs(hash(name)) % (2 ** 62)
+    st = {'pending': [], 'have': {key: set() for key in subs}, 'done': 0}
+    publishers = [node.create_publisher(JointState, topics.topic(key).name, topics.SIGNAL_PUB_QOS)
+                  for key in pubs]
+    ack_pub = node.create_publisher(TimeReference, ack_name, qos)
+    buf = bytearray(PAYLOAD_SIZE)
+
+    def attempt():
+        while st['pending']:
+            k = st['pending'][0]
+            if k > 1 and not all((k - 1) in have for have in st['have'].values()):
+                return
+            st['pending'].pop(0)
+            for have in st['have'].values():
+                have.discard(k - 1)
+            PAYLOAD.pack_into(buf, 0, k, time.monotonic_ns())
+            data = bytes(buf)
+            for p in publishers:
+                p.publish(data)
+            st['done'] = k
+            ack_pub.publish(ack.pack(k, me))
+
+    def on_step(data):
+        (k,) = step.unpack(data)
+        if k > st['done'] and k not in st['pending']:
+            st['pending'].append(k)
+            attempt()
+
+    def on_input(key):
+        have = st['have'][key]
+
+        def cb(data):
+            have.add(PAYLOAD.unpack_from(data, 0)[0])
+            attempt()
+        return cb
+
+    node.create_subscription(Clock, step_name, on_step, qos, raw=True)
+    for key in subs:
+        node.create_subscription(JointState, topics.topic(key).name, on_input(key),
+                                 topics.SIGNAL_PUB_QOS, raw=True)
+    return node, st
+
+
+def lockstep_child(names, steps, n_nodes, window):
+    """Run the named lockstep floor nodes (and the clock, if named); print JSON."""
+    import rclpy
+    from ceva_ros.ros.base_node import tune_gc
+    from rclpy.experimental import EventsExecutor
+    nodes = topology()
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    executor = EventsExecutor(context=context)
+    built = []
+    clock = None
+    for name in names:
+        if name == 'clock':
+            node, clock = make_lockstep_node(context, 'clock', (), (), n_nodes)
+        else:
+            node, _ = make_lockstep_node(context, name, *nodes[name])
+        executor.add_node(node)
+        built.append(node)
+    tune_gc()
+    out = {}
+    if clock is None:  # a node process: spin until the clock's process ends us
+        end = time.monotonic() + 600
+        while time.monotonic() < end and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+    else:
+        # wait until every node matched the step topic, run one step (discovery), then measure
+        end = time.monotonic() + 30
+        while clock['pub'].get_subscription_count() < n_nodes and time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        for phase in ('warm-up', 'measure'):
+            n = 1 if phase == 'warm-up' else steps
+            clock['limit'] += n
+            clock['window'] = 1 if phase == 'warm-up' else window
+            t0 = time.monotonic()
+            clock['release']()
+            end = t0 + 120
+            while clock['k'] <= clock['limit'] and time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            wall = time.monotonic() - t0
+        out = {'steps': steps, 'wall_s': wall, 'steps_per_s': steps / wall,
+               'completed': clock['k'] - 2}
+        print(json.dumps(out), flush=True)
+    for node in built:
+        node.destroy_node()
+    executor.shutdown(timeout_sec=1.0)
+    rclpy.try_shutdown(context=context)
+
+
+def run_lockstep(args) -> int:
+    """Parent of ``--lockstep``: start the processes, print steps per second."""
+    names = list(topology())
+    groups = [names + ['clock']] if args.one_process else [[n] for n in names] + [['clock']]
+    print(f'settings: lockstep floor, {len(names)} nodes + clock, '
+          f'{"one process" if args.one_process else "one process per node"}, {args.lockstep} '
+          f'steps, window {args.window}, ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, '
+          f'discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, {os.cpu_count()} cores')
+    procs = [subprocess.Popen(
+        [sys.executable, os.path.abspath(__file__), '--lockstep-child', ','.join(g),
+         '--lockstep', str(args.lockstep), '--window', str(args.window)],
+        stdout=subprocess.PIPE, text=True) for g in groups]
+    try:
+        out, _ = procs[-1].communicate(timeout=300)
+        r = json.loads(out.strip().splitlines()[-1])
+    finally:
+        for pr in procs[:-1]:
+            pr.terminate()
+        for pr in procs[:-1]:
+            pr.wait(timeout=30)
+    print(f'steps {r["steps"]} (completed {r["completed"]}) in {r["wall_s"]:.2f} s: '
+          f'{r["steps_per_s"]:.0f} steps per second '
+          f'(goal {"10,000" if args.one_process else "2,000"} for the real graph)')
+    return 0
+
+
 def child(names, duration, settle, work_us):
     """Run the named floor nodes in this process; print their statistics as JSON."""
     import rclpy
@@ -163,8 +324,18 @@ def main(argv=None) -> int:
     p.add_argument('--one-process', action='store_true', help='all nodes in one process')
     p.add_argument('--work-us', type=float, default=0.0,
                    help='busy-wait this long in every tick (stands for the node\'s own work)')
+    p.add_argument('--lockstep', type=int, default=0, metavar='N',
+                   help='lockstep floor: run N steps instead of the real-time test')
+    p.add_argument('--window', type=int, default=8, help='lockstep: steps kept ahead')
     p.add_argument('--child', help=argparse.SUPPRESS)
+    p.add_argument('--lockstep-child', help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.lockstep_child:
+        names = args.lockstep_child.split(',')
+        lockstep_child(names, args.lockstep, len(topology()), args.window)
+        return 0
+    if args.lockstep:
+        return run_lockstep(args)
     if args.child:
         child(args.child.split(','), args.duration, args.settle, args.work_us)
         return 0
