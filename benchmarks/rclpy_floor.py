@@ -25,7 +25,6 @@ all. Printed: steps per second over ``N`` steps.
 import argparse
 import json
 import os
-import statistics
 import struct
 import subprocess
 import sys
@@ -40,6 +39,13 @@ CLK_TCK = os.sysconf('SC_CLK_TCK')
 #: Payload: CDR header, sample k, send time (steady ns), padding to a 3-channel JointState's size.
 PAYLOAD = struct.Struct('<4xqq')
 PAYLOAD_SIZE = 160
+
+
+def fastdds_env() -> str:
+    """Return the Fast DDS / rmw settings of the environment (they change the figures)."""
+    keys = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_BUILTIN_TRANSPORTS',
+            'RMW_FASTRTPS_PUBLICATION_MODE', 'RMW_IMPLEMENTATION')
+    return ', '.join(f'{k}={os.environ[k]}' for k in keys if k in os.environ) or 'defaults'
 
 
 def topology():
@@ -323,7 +329,7 @@ def main(argv=None) -> int:
     p.add_argument('--settle', type=float, default=5.0, help='discovery time before measuring')
     p.add_argument('--one-process', action='store_true', help='all nodes in one process')
     p.add_argument('--work-us', type=float, default=0.0,
-                   help='busy-wait this long in every tick (stands for the node\'s own work)')
+                   help="busy-wait this long in every tick (stands for the node's own work)")
     p.add_argument('--lockstep', type=int, default=0, metavar='N',
                    help='lockstep floor: run N steps instead of the real-time test')
     p.add_argument('--window', type=int, default=8, help='lockstep: steps kept ahead')
@@ -341,12 +347,12 @@ def main(argv=None) -> int:
         return 0
     names = list(topology())
     groups = [names] if args.one_process else [[n] for n in names]
-    print(f'settings: {len(names)} nodes, {"one process" if args.one_process else "one process per node"}, '
+    layout = 'one process' if args.one_process else 'one process per node'
+    print(f'settings: {len(names)} nodes, {layout}, '
           f'duration {args.duration:g} s after {args.settle:g} s settle, work {args.work_us:g} us '
           f'per tick, payload {PAYLOAD_SIZE} B, ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, '
           f'discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, '
-          f'FASTRTPS_DEFAULT_PROFILES_FILE={os.environ.get("FASTRTPS_DEFAULT_PROFILES_FILE", "-")}, '
-          f'{os.cpu_count()} cores')
+          f'Fast DDS env: {fastdds_env()}, {os.cpu_count()} cores')
     procs = [subprocess.Popen(
         [sys.executable, os.path.abspath(__file__), '--child', ','.join(g),
          '--duration', str(args.duration), '--settle', str(args.settle),
