@@ -7,8 +7,8 @@ tuning of the real nodes), but each tick only publishes a fixed-size payload car
 number and send time, and each subscription only records arrival. What the issue-4 goals ask of
 the real graph, this asks of rclpy and Fast DDS alone on this machine: whatever this misses, no
 Python node code can meet. Printed per node: achieved rate, period deviation p50 / p99 / max,
-ticks later than 2 ms, CPU; per topic and subscriber: messages lost and one-hop latency p50 /
-p99.
+ticks later than 2 ms, stalls (periods over 20 ms), CPU; per topic and subscriber: messages lost
+and one-hop latency p50 / p99.
 
     .venv/bin/python benchmarks/rclpy_floor.py --duration 30
     .venv/bin/python benchmarks/rclpy_floor.py --duration 30 --one-process
@@ -304,6 +304,7 @@ def child(names, duration, settle, work_us):
         ticks = st['ticks']
         dev = [abs((b - a) - 1_000_000) / 1e6 for a, b in zip(ticks, ticks[1:])]
         late = sum(1 for a, b in zip(ticks, ticks[1:]) if b - a > 2_000_000)
+        stalls = sum(1 for a, b in zip(ticks, ticks[1:]) if b - a > 20_000_000)
         topics_out = {}
         for key, arr in st['arrivals'].items():
             ks = [k for k, _ in arr]
@@ -316,6 +317,7 @@ def child(names, duration, settle, work_us):
             else 0.0,
             'dev_p50_ms': pct(dev, 0.5), 'dev_p99_ms': pct(dev, 0.99),
             'dev_max_ms': max(dev) if dev else float('nan'), 'late_2ms': late,
+            'stalls_20ms': stalls,
             'subs': topics_out}
         node.destroy_node()
     executor.shutdown(timeout_sec=1.0)
@@ -362,16 +364,16 @@ def main(argv=None) -> int:
         out, _ = pr.communicate(timeout=args.duration + args.settle + 60)
         results.append(json.loads(out.strip().splitlines()[-1]))
     print(f'\n{"node":24s} {"rate Hz":>8} {"p50 ms":>7} {"p99 ms":>7} {"max ms":>7} '
-          f'{"late>2ms":>8} {"CPU %":>6}')
+          f'{"late>2ms":>8} {">20ms":>6} {"CPU %":>6}')
     lats = []
     for g, r in zip(groups, results):
         for name in g:
             v = r['nodes'][name]
             cpu = f'{r["cpu_pct"]:6.1f}' if len(g) == 1 else '-'
             print(f'{name:24s} {v["rate_hz"]:8.1f} {v["dev_p50_ms"]:7.3f} {v["dev_p99_ms"]:7.3f} '
-                  f'{v["dev_max_ms"]:7.2f} {v["late_2ms"]:8d} {cpu:>6}')
+                  f'{v["dev_max_ms"]:7.2f} {v["late_2ms"]:8d} {v["stalls_20ms"]:6d} {cpu:>6}')
     if len(groups) == 1:
-        print(f'{"(whole process)":24s} {"":8} {"":7} {"":7} {"":7} {"":8} '
+        print(f'{"(whole process)":24s} {"":8} {"":7} {"":7} {"":7} {"":8} {"":6} '
               f'{results[0]["cpu_pct"]:6.1f}')
     print(f'\n{"topic -> subscriber":48s} {"received":>8} {"lost":>5} {"lat p50":>8} '
           f'{"lat p99":>8}')
