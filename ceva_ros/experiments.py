@@ -557,7 +557,8 @@ def sweep_table(rows: List[Dict[str, Any]]) -> str:
             'final K | final b_hat | note |\n|---|---|---|---|---|---|---|')
     lines = [head]
     for r in rows:
-        note = 'unreachable' if r.get('unreachable') else ''
+        note = 'unreachable' if r.get('unreachable') else (
+            'saturated' if r.get('saturated') else '')
         lines.append(
             f'| {r["oil_temp_c"]:g} | {r["controller"]} | {r["opening_error_ms_mean"]:.2f} / '
             f'{r["opening_error_ms_max"]:.2f} | {r["closing_error_ms_mean"]:.2f} / '

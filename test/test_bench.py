@@ -141,3 +141,18 @@ def test_two_runs_of_one_scenario_are_identical():
 def test_bad_scenario_raises_naming_the_parameter(changes, name):
     with pytest.raises(ValueError, match=name):
         Scenario(**changes)
+
+
+@pytest.mark.parametrize('controller', ('paper-sensorless', 'paper-identified'))
+def test_paper_modes_flag_cold_oil_out_of_reach(controller):
+    """At -20 degC the top K (6 ms) leaves the valve late by far more than Table 2's 1 ms."""
+    cold = _bench(-20.0, controller)
+    rows = cold.cycles()
+    assert rows[-1]['K'] == 3
+    assert min(rows[-1]['opening_error_ms'], rows[-1]['closing_error_ms']) > 1.0
+    assert cold.trace[-1]['saturated']
+    # at -3 degC K stays below its top (identified: K = 2) or the top K brings the events within
+    # 1 ms (sensorless): in reach, not flagged
+    mild = _bench(-3.0, controller)
+    start_k = int(round(mild.cycles()[SETTLE]['command_open_s'] / mild.Ts))
+    assert not any(r['saturated'] for r in mild.trace if r['k'] >= start_k)

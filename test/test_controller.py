@@ -174,7 +174,11 @@ def test_paper_identified_advances_both_edges_by_k():
     # K=3 confirmed at the second update (confirm_cycles=2): cycles 1..3 advanced by 3 samples
     assert rises[:4] == [20, 137, 257, 377] and falls[:4] == [60, 177, 297, 417]
     assert outs[-1].k == 3 and outs[-1].advance_open_s == pytest.approx(3e-3)
-    assert not outs[-1].saturated
+    # eq 14 literally tops out at 3 ms: the closing edge (5 ms late) stays 2 ms late, which is
+    # more than e_table_s[1] = 1 ms, so the controller says the event is out of reach
+    assert outs[-1].saturated
+    eo, ec = event_errors(plant, sched)
+    assert eo[-1] == 0 and ec[-1] == 2
 
 
 def test_k_changes_at_the_documented_sample():
@@ -191,6 +195,27 @@ def test_kts_max_caps_k_and_reports_saturation():
                            confirm_cycles=1)
     outs, _, _ = bench(cfg, n_cycles=2, b_hat=150.0)
     assert outs[-1].k == 2 and outs[-1].saturated and 'saturated' in outs[-1].reason
+
+
+@pytest.mark.parametrize('mode, late_ms, saturated', [
+    ('paper-sensorless', 5, False),   # K = 3 (6 ms) overshoots by 1 ms: in reach
+    ('paper-sensorless', 7, False),   # 1 ms late at the top advance: not above e_table_s[1]
+    ('paper-sensorless', 8, True),    # 2 ms late at the top advance: out of reach
+    ('paper-sensorless', 20, True),   # -20 degC-like lateness
+    ('paper-identified', 6, False),
+    ('paper-identified', 20, True),
+])
+def test_paper_modes_flag_an_event_out_of_reach_at_the_top_k(mode, late_ms, saturated):
+    # default config: 2 ms per step of K, (K Ts)max = 6 ms -> top K = 3; b_hat 150 maps to 3
+    cfg = ControllerConfig(mode=mode)
+    outs, plant, sched = bench(cfg, n_cycles=6, d_open=6 + late_ms, d_close=5 + late_ms,
+                               b_hat=150.0, ecu_cfg=EcuConfig(**PAPER_REF))
+    last = outs[-1]
+    assert last.k == 3
+    eo, ec = event_errors(plant, sched)
+    assert eo[-1] == late_ms - 6 and ec[-1] == late_ms - 6  # residual at the top advance
+    assert last.saturated is saturated
+    assert ('saturated' in last.reason) is saturated
 
 
 def test_paper_sensorless_settles_and_reports_e_timing():

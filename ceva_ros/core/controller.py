@@ -64,7 +64,9 @@ threshold is reached, but falls from ``K`` only when ``x < t_K - h`` (to the hig
 lowered threshold ``t_i - h`` is still reached). The comparison tolerance is 1e-9 in the table's
 unit (absorbs float rounding of differences of sample times, e.g. 9 ms - 6 ms). The result is
 capped by ``k_max`` and by ``(K Ts)max = kts_max_s``
-(``K <= floor(kts_max_s / advance_per_k_s)``); a capped result sets ``saturated``. A new K is
+(``K <= floor(kts_max_s / advance_per_k_s)``); a capped result sets ``saturated``, and so does
+a K at its top (limit row or cap) whose pulses the detectors still measure late by more than
+``e_table_s[1]`` (the desired event is out of reach, e.g. -20 degC oil). A new K is
 taken only after the mapping has asked for it at ``confirm_cycles`` consecutive updates
 (default 1: K follows the table every cycle, as the paper updates it; 2 makes a one-cycle
 outlier or a measurement that jitters by one sample between two levels never change K, for
@@ -305,6 +307,7 @@ class ControllerState:
     fresh_close: Optional[Tuple[float, int, int]] = None
     rpm_limited: bool = False
     saturated: bool = False
+    late_at_top: bool = False
     late: bool = False
 
 
@@ -372,12 +375,30 @@ class TimingController:
             st.k = wanted
             st.pending_k, st.pending_count = None, 0
 
-    def _paper_update(self, x: float, table: Sequence[float], hysteresis: float) -> None:
+    def _paper_update(self, x: float, table: Sequence[float], hysteresis: float,
+                      fresh: Sequence[Optional[Tuple[float, int, int]]] = ()) -> None:
+        """
+        Map ``x`` to K with ``table`` (Table 2) and set ``saturated``.
+
+        Saturated: the table asks for more than the cap, or K is at its top (the limit row or
+        the cap) and a pulse that already ran with the top advance was still late by more than
+        Table 2's first threshold ``e_table_s[1]`` (the smallest timing error the paper acts
+        on), as the detectors measured it: the desired event is out of reach.
+        """
         st = self.state
-        cap = self.config.k_cap
+        cfg = self.config
+        cap = cfg.k_cap
         wanted = map_table(x, table, st.k, hysteresis)
-        st.saturated = wanted > cap
         self._confirm(min(wanted, cap))
+        top = min(len(table) - 1, cap)
+        top_adv = top * cfg.advance_per_k_samples
+        threshold = cfg.e_table_s[1] + 1e-9
+        measured = [f for f in fresh if f is not None and f[2] == top_adv]
+        if st.k != top:
+            st.late_at_top = False
+        elif measured:  # without a new measurement at the top advance the verdict stands
+            st.late_at_top = any(f[1] * cfg.sample_time_s > threshold for f in measured)
+        st.saturated = wanted > cap or st.late_at_top
 
     def _integrate(self, s: float, fresh: Tuple[float, int, int], lo: int,
                    hi: int) -> Tuple[float, bool]:
@@ -405,13 +426,15 @@ class TimingController:
             st.k = 0
         elif cfg.mode == 'paper-identified':
             if b_hat is not None and math.isfinite(b_hat):
-                self._paper_update(float(b_hat), cfg.b_table, cfg.b_hysteresis)
+                self._paper_update(float(b_hat), cfg.b_table, cfg.b_hysteresis,
+                                   (fresh_open, fresh_close))
         elif cfg.mode == 'paper-sensorless':
             late_open = None if fresh_open is None else fresh_open[0]
             late_close = None if fresh_close is None else fresh_close[0]
             x = _combine(late_open, late_close, cfg.sensorless_combine)
             if x is not None:
-                self._paper_update(x, cfg.e_table_s, cfg.e_hysteresis_s)
+                self._paper_update(x, cfg.e_table_s, cfg.e_hysteresis_s,
+                                   (fresh_open, fresh_close))
         if cfg.mode != 'improved':
             st.k_open = st.k_close = st.k * cfg.advance_per_k_samples
             return
