@@ -242,7 +242,8 @@ class ControllerOutput:
     ``E_timing`` of eq (15) (nan before the first measurement), ``event_error_open_s`` /
     ``event_error_close_s`` the last actual - desired event time (positive = late),
     ``cycle_updated`` True on the sample at which K / the advances were updated, ``rpm_limited``
-    the rpm limit holds K = 0, ``saturated`` the wanted K / advance is beyond its bound,
+    the rpm limit holds K = 0, ``saturated`` the desired event is out of reach (the wanted K /
+    advance is beyond its bound, or K at its top still leaves the event late),
     ``late`` an advanced edge could not be issued in time (preview too short), ``reason`` a short
     text for the flags ('' when none).
     """
