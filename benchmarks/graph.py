@@ -53,9 +53,9 @@ def pct(values, q):
 def realtime(layout: str, duration: float, ts: float = 1e-3, watch=WATCHED) -> dict:
     """Run the graph in real time for ``duration`` s; return per-node and per-topic figures."""
     sc = Scenario(oil_temp_c=20.0, cycles=10, controller='paper-sensorless')
-    single = layout == 'one-process'
-    g = Graph(sc, 'realtime', single_process=single, namespace='/bench', latency=True,
-              watch=watch)
+    single = layout in ('one-process', 'one-process-bus')
+    g = Graph(sc, 'realtime', single_process=single, bus=layout == 'one-process-bus',
+              namespace='/bench', latency=True, watch=watch)
     with g:
         pids = [p.pid for p in g.procs] if not single else [os.getpid()]
         cpu0 = [cpu_seconds(p) for p in pids]
