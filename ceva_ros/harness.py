@@ -121,11 +121,6 @@ def ros_env(domain_id: Optional[int] = None) -> Dict[str, str]:
     return env
 
 
-def _stamp_k(msg, ts_ns: int) -> int:
-    s = msg.header.stamp
-    return (s.sec * 1_000_000_000 + s.nanosec + ts_ns // 2) // ts_ns
-
-
 def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None,
                     latency: bool = False, watch=WATCHED):
     from diagnostic_msgs.msg import DiagnosticArray
@@ -147,9 +142,11 @@ def _make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None
                 t = topics.topic(key)
                 store = self.raw[key]
                 if bus is not None:
-                    def cb(msg, store=store):  # bus messages are reused: copy the values
-                        store[_stamp_k(msg, self.ts_ns)] = (
-                            tuple(msg.position), tuple(msg.velocity), tuple(msg.effort))
+                    ts_ns = self.ts_ns
+
+                    def cb(sample, store=store):  # (sec, nsec, position, velocity, effort)
+                        k = (sample[0] * 1_000_000_000 + sample[1] + ts_ns // 2) // ts_ns
+                        store[k] = sample[2:]
                     bus.subscribe(self.resolve_topic_name(t.name), cb)
                 else:
                     arrivals = self.arrivals.setdefault(key, [])

@@ -74,8 +74,12 @@ class Collector(Node):
                     t.msg_type, t.name, cb, t.sub_qos(True)))
 
     def _on(self, key, msg):
-        k = stamp_ns(msg.header.stamp) * 1000 // NS_PER_S
-        value = msg.effort[0] if key == 'servo_command' else msg.position[0]
+        if type(msg) is tuple:  # a bus sample: (sec, nsec, position, velocity, effort)
+            k = (msg[0] * NS_PER_S + msg[1]) * 1000 // NS_PER_S
+            value = msg[4][0] if key == 'servo_command' else msg[2][0]
+        else:
+            k = stamp_ns(msg.header.stamp) * 1000 // NS_PER_S
+            value = msg.effort[0] if key == 'servo_command' else msg.position[0]
         self.data[key][k] = value
 
     def complete(self, n):

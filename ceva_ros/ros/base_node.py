@@ -179,9 +179,11 @@ class Input:
     def _on_msg(self, msg) -> None:
         node = self.node
         codec = self.codec
-        raw = type(msg) is bytes
+        kind = type(msg)
         try:
-            if raw:
+            if kind is tuple:  # a decoded bus sample (sec, nsec, position, velocity, effort)
+                ns = msg[0] * NS_PER_S + msg[1]
+            elif kind is bytes:
                 sec, nsec = read_stamp(msg)
                 ns = sec * NS_PER_S + nsec
             else:
@@ -195,8 +197,8 @@ class Input:
             if not node.lockstep:
                 if node.ros_now_ns() - ns > node.input_timeout_ns:
                     raise InputRefused('stale')
-            if codec is not None:
-                msg = codec.unpack(msg) if raw else codec.from_msg(msg)
+            if codec is not None and kind is not tuple:
+                msg = codec.unpack(msg) if kind is bytes else codec.from_msg(msg)
             value = self.parse(msg)
         except InputRefused as exc:
             self.refuse(str(exc))
@@ -250,15 +252,15 @@ class JointOutput:
 
         Through DDS as the CDR bytes of :class:`ceva_ros.ros.codec.JointCodec` (an ordinary
         JointState on the wire; no message object is serialized); on the in-process bus the
-        message object.
+        decoded tuple ``(sec, nsec, position, velocity, effort)`` (see :mod:`ceva_ros.ros.bus`).
         """
+        sec, nsec = divmod(k * self.node.ts_ns, NS_PER_S)
         if self._direct:
-            sec, nsec = divmod(k * self.node.ts_ns, NS_PER_S)
             self.publisher.publish(self._pack(sec, nsec, self.position, self.velocity,
                                               self.effort))
         else:
-            stamp_of(k, self.node.ts_ns, self.msg.header.stamp)
-            self.publisher.publish(self.msg)
+            sample = (sec, nsec, tuple(self.position), tuple(self.velocity), tuple(self.effort))
+            self.publisher.publish(sample, lambda: self._pack(*sample))
 
 
 class CevaNode(Node):
@@ -490,15 +492,18 @@ class CevaNode(Node):
 
     # --- lockstep -------------------------------------------------------------------------------
     def _on_step(self, msg) -> None:
-        if type(msg) is bytes:
-            try:
-                sec, nsec = read_stamp(msg)
-            except InputRefused:
-                return
-            ns = sec * NS_PER_S + nsec
+        if type(msg) is int:  # the bus carries the step index itself
+            k = msg
         else:
-            ns = stamp_ns(msg.clock)
-        k = (ns + self.ts_ns // 2) // self.ts_ns
+            if type(msg) is bytes:
+                try:
+                    sec, nsec = read_stamp(msg)
+                except InputRefused:
+                    return
+                ns = sec * NS_PER_S + nsec
+            else:
+                ns = stamp_ns(msg.clock)
+            k = (ns + self.ts_ns // 2) // self.ts_ns
         if self._last_done is not None and k <= self._last_done:
             # the clock re-sent a step we have done: our ack may have been lost
             self._ack(self._last_done)
@@ -536,7 +541,11 @@ class CevaNode(Node):
 
     def _ack(self, k: int) -> None:
         sec, nsec = divmod(k * self.ts_ns, NS_PER_S)
-        self._ack_pub.publish(self._ack_codec.pack(sec, nsec, sec, nsec))
+        if self.bus is not None:  # the bus carries (k, source); DDS observers get the message
+            self._ack_pub.publish((k, self.fqn),
+                                  lambda: self._ack_codec.pack(sec, nsec, sec, nsec))
+        else:
+            self._ack_pub.publish(self._ack_codec.pack(sec, nsec, sec, nsec))
 
     def lockstep_waiting_for(self) -> List[str]:
         """Lockstep: input topics whose ``k - 1`` sample the pending step still waits for."""

@@ -3,13 +3,22 @@ In-process transport for a whole graph in one process (rclpy has no intra-proces
 
 With a :class:`LocalBus` passed to every node of one process (``bus=`` of
 :class:`ceva_ros.ros.base_node.CevaNode` and :class:`ceva_ros.ros.lockstep.LockstepClock`), a
-publish hands the very message object to the in-process subscribers of the same resolved topic
-through one FIFO queue (drained by the outermost publisher, so callbacks never re-enter), and
-goes to DDS only when some other subscriber exists (a recorder, a plot, another process). The
-messages, stamps, validation and the lockstep protocol are unchanged; only the transport is
-skipped. A message object must not change before its deliveries ran: the FIFO guarantees it
-for the lockstep protocol (a node mutates its output message only at its next step, which the
-clock publishes after every ack, hence after every delivery queued before those acks).
+publish hands the payload to the in-process subscribers of the same resolved topic through
+one FIFO queue (drained by the outermost publisher, so callbacks never re-enter), and goes to
+DDS only when some other subscriber exists (a recorder, a plot, another process). Stamps,
+validation and the lockstep protocol are unchanged; only the transport (and the
+serialization) is skipped.
+
+Bus payloads are immutable Python values, already decoded (nothing is copied per subscriber):
+
+* a 1 kHz ``JointState`` signal: the tuple ``(sec, nsec, position, velocity, effort)`` of
+  :meth:`ceva_ros.ros.codec.JointCodec.unpack` (channel names are right by construction);
+* ``/lockstep/step``: the step index ``k`` (an int);
+* ``/lockstep/ack``: ``(k, source)``;
+* anything else (events, diagnostics): the message object, which its publisher does not touch
+  again before the deliveries ran (the FIFO guarantees it for the lockstep protocol).
+
+DDS subscribers of the same topics receive ordinary serialized messages.
 """
 
 from collections import deque
@@ -73,15 +82,26 @@ class BusPublisher:
         self.topic = topic
         self._count = 0
         self._dds = True
+        # rclpy's get_subscription_count() wraps this call in the handle's context manager
+        # (2-3 us); the bound pybind method is the same query at a tenth of the cost.
+        self._matched = publisher.handle.get_subscription_count
 
-    def publish(self, msg) -> None:
-        """Deliver in-process, and through DDS if anything outside the bus subscribes."""
+    def publish(self, msg, wire=None) -> None:
+        """
+        Deliver ``msg`` in-process, and through DDS if anything outside the bus subscribes.
+
+        ``wire``: what DDS gets instead of ``msg`` (CDR bytes, or a callable returning them,
+        called only when DDS subscribers exist); default ``msg`` itself.
+        """
         if self._count <= 0 or not self._dds:
-            self._dds = self.publisher.get_subscription_count() > 0
+            self._dds = self._matched() > 0
             self._count = 50
         self._count -= 1
         if self._dds:
-            self.publisher.publish(msg)
+            if wire is None:
+                self.publisher.publish(msg)
+            else:
+                self.publisher.publish(wire() if callable(wire) else wire)
         self.bus.publish(self.topic, msg)
 
     def get_subscription_count(self) -> int:

@@ -28,7 +28,8 @@ Protocol (topics in :mod:`ceva_ros.ros.topics`):
    does nothing else, so a lost message delays the graph but never changes its results.
 
 Step and acknowledgement travel as the CDR bytes of :mod:`ceva_ros.ros.codec` (ordinary
-``rosgraph_msgs/Clock`` / ``sensor_msgs/TimeReference`` on the wire; no message objects).
+``rosgraph_msgs/Clock`` / ``sensor_msgs/TimeReference`` on the wire; no message objects); on
+the in-process bus as ``k`` and ``(k, source)`` (:mod:`ceva_ros.ros.bus`).
 
 The 1 kHz signals are transient_local (lockstep subscribers too), so a subscriber that matched
 late still receives the first samples: no result depends on how fast discovery was. The step
@@ -175,7 +176,10 @@ class LockstepClock(Node):
 
     def _publish(self, k: int) -> None:
         data = ClockCodec.pack(*divmod(k * self.ts_ns, NS_PER_S))
-        self._step_pub.publish(data)
+        if self.bus is not None:  # the bus carries k itself, DDS observers the message
+            self._step_pub.publish(k, data)
+        else:
+            self._step_pub.publish(data)
         if self._clock_pub is not None:
             self._clock_pub.publish(data)
         self.sent = max(self.sent, k)
@@ -189,15 +193,18 @@ class LockstepClock(Node):
         return sum(1 for v in done.values() if v >= k) >= self.expected_count
 
     def _on_ack(self, msg) -> None:
-        if type(msg) is bytes:
-            try:
-                sec, nsec, _, _, source = TimeReferenceCodec.unpack(msg)
-            except InputRefused:
-                return
-            ns = sec * NS_PER_S + nsec
+        if type(msg) is tuple:  # the bus carries (k, source)
+            k, source = msg
         else:
-            ns, source = stamp_ns(msg.header.stamp), msg.source
-        k = (ns + self.ts_ns // 2) // self.ts_ns
+            if type(msg) is bytes:
+                try:
+                    sec, nsec, _, _, source = TimeReferenceCodec.unpack(msg)
+                except InputRefused:
+                    return
+                ns = sec * NS_PER_S + nsec
+            else:
+                ns, source = stamp_ns(msg.header.stamp), msg.source
+            k = (ns + self.ts_ns // 2) // self.ts_ns
         if source not in self.sources:
             self.sources.add(source)
         if k <= self.done_by.get(source, -1):
