@@ -203,7 +203,8 @@ class Graph:
     ``mode``: ``'lockstep'`` (simulated time, every sample completed by every node before the
     next) or ``'realtime'`` (wall-clock 1 kHz timers). ``single_process``: all nodes in this
     process with one executor (else one process per node). ``bus``: in one process, exchange
-    the signals through :class:`ceva_ros.ros.bus.LocalBus` instead of DDS (faster lockstep).
+    the signals through :class:`ceva_ros.ros.bus.LocalBus` instead of DDS (faster lockstep; in
+    real time one :class:`ceva_ros.ros.scheduler.SampleScheduler` timer ticks every node).
     """
 
     def __init__(self, scenario: Scenario, mode: str = 'lockstep', single_process: bool = False,
@@ -236,6 +237,7 @@ class Graph:
         self.procs: List[subprocess.Popen] = []
         self.collector = None
         self.clock = None
+        self.scheduler = None
         self.k0: Optional[int] = None
         self.samples_run = 0
         self.wall_s = 0.0
@@ -265,11 +267,16 @@ class Graph:
                 from ceva_ros.ros.graph import build_valve
                 if self.use_bus:
                     from ceva_ros.ros.bus import LocalBus
-                    self.bus = LocalBus()
+                    self.bus = LocalBus(scheduled=not lockstep)
                 self.nodes = build_valve(self.context, self.namespace, self.params, bus=self.bus,
                                          replace=self.replace)
                 for n in self.nodes:
                     self.executor.add_node(n)
+                if self.bus is not None and self.bus.scheduled:
+                    from ceva_ros.ros.scheduler import SampleScheduler
+                    self.scheduler = SampleScheduler(self.bus, ts, context=self.context,
+                                                     namespace=self.namespace)
+                    self.executor.add_node(self.scheduler)
             else:
                 self._start_processes()
             self.collector = _make_collector(self.context, self.namespace, ts, lockstep,
@@ -367,13 +374,13 @@ class Graph:
                 p.wait()
         if self.executor is not None:
             self.executor.shutdown(timeout_sec=1.0)
-        for n in self.nodes + [self.collector, self.clock]:
+        for n in self.nodes + [self.collector, self.clock, self.scheduler]:
             if n is not None:
                 n.destroy_node()
         if self.context is not None:
             rclpy.try_shutdown(context=self.context)
         self.procs, self.nodes = [], []
-        self.collector = self.clock = self.executor = self.context = None
+        self.collector = self.clock = self.scheduler = self.executor = self.context = None
 
     # -- running --------------------------------------------------------------------------------
     def samples_for_cycles(self, cycles: int) -> int:

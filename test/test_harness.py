@@ -54,11 +54,15 @@ def test_cold_start_ramp_through_the_graph_equals_offline_bench():
     assert temps == sorted(temps) and temps[0] < 0.0 < temps[-1]
 
 
-def test_realtime_one_process_runs_end_to_end():
+@pytest.mark.parametrize('bus', (False, True), ids=('dds', 'scheduled-bus'))
+def test_realtime_one_process_runs_end_to_end(bus):
     sc = Scenario(oil_temp_c=40.0, cycles=3, controller='open-loop')
-    with Graph(sc, 'realtime', single_process=True, namespace='/h4') as g:
+    with Graph(sc, 'realtime', single_process=True, namespace='/h4', bus=bus) as g:
+        assert (g.scheduler is not None) is bus  # one timer ticks every node on the bus
         g.run()
         report = g.report()
+        if bus:  # every node ticked exactly the scheduler's samples
+            assert {n.ticks for n in g.nodes} == {g.scheduler.ticks}
     assert len(report['cycles']) >= 2
     # the valve opened and closed on every measured cycle
     assert all(not math.isnan(c['opening_error_ms']) for c in report['cycles'])

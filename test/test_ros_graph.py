@@ -223,3 +223,41 @@ def test_lockstep_equals_offline_bench_with_cold_start_ramp():
                                        'ref_closing_time_s': ref.closing_elapsed_s}}
     rows = run_graph({'/bench': params}, bus=LocalBus())['/bench']
     assert rows == expected
+
+
+def test_scheduled_realtime_bus_graph_sees_the_inputs_of_the_previous_sample():
+    """
+    Check a scheduled real-time bus graph against the core loop, sample by sample.
+
+    One SampleScheduler tick per sample, deliveries after every node's tick: the real-time graph
+    in one process then computes exactly what the core loop with one-sample wires computes. The
+    ticks are run directly (faster than real time, at the wall clock's current sample
+    grid, so no input is stale) instead of from the scheduler's timer.
+    """
+    from ceva_ros.ros.scheduler import SampleScheduler
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    nodes, extra = [], []
+    try:
+        bus = LocalBus(scheduled=True)
+        params = {'plant_emulator': {'oil_temp_c': -3.0},
+                  'timing_controller': {'mode': 'paper-sensorless'}}
+        nodes = build_valve(ctx, '/rt', params, bus=bus)
+        assert all(n._timer is None for n in nodes) and bus.tickers == nodes
+        collector = Collector(ctx, '/rt', bus)
+        sched = SampleScheduler(bus, TS, context=ctx, namespace='/rt')
+        sched._timer.cancel()
+        extra = [collector, sched]
+        k0 = int(__import__('time').time_ns() // 1_000_000)
+        for i in range(SAMPLES):
+            sched.tick(k0 + i)
+        assert sched.ticks == SAMPLES and sched.skipped == 0
+        for n in nodes:
+            assert n.ticks == SAMPLES and n.refused_total() == 0, n.fqn
+        shifted = {key: {k - k0: v for k, v in d.items()} for key, d in collector.data.items()}
+        collector.data = shifted
+        assert collector.rows(SAMPLES) == reference(SAMPLES, -3.0, 'paper-sensorless')
+    finally:
+        for n in nodes + extra:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)

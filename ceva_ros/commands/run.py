@@ -29,7 +29,9 @@ def add_parser(sub):
     p.add_argument('--single-process', action='store_true',
                    help='all nodes in this process with one executor')
     p.add_argument('--bus', action='store_true',
-                   help='with --single-process: exchange signals in-process (faster lockstep)')
+                   help='with --single-process: exchange signals in-process (faster lockstep; '
+                        'in real time one 1 kHz timer ticks every node, which holds 1 kHz on '
+                        'two cores where six timers do not)')
     p.add_argument('--namespace', default='/ceva', help='namespace of the valve (default /ceva)')
     p.add_argument('--domain-id', type=int, default=None,
                    help='ROS_DOMAIN_ID of the run (default: $ROS_DOMAIN_ID, else one from the '

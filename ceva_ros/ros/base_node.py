@@ -8,9 +8,11 @@ sample time of eqs (1)-(15) with ``T = Ts``). The shell does the rest:
 
 - **Sample clock.** Real time: a ``Ts`` timer on the node's clock; the sample index is
   ``k = round(now / Ts)``, so every node of a machine shares the same sample grid and a missed
-  tick shows as a skipped sample. Lockstep: no timer; step ``k`` comes from the reliable
-  ``/lockstep/step`` topic (:mod:`ceva_ros.ros.lockstep`) and runs once the inputs stamped
-  ``k - 1`` of every input topic have arrived, then the node acknowledges it.
+  tick shows as a skipped sample. (All nodes in one process on a scheduled bus: one
+  :class:`ceva_ros.ros.scheduler.SampleScheduler` timer ticks them all, same ``k``.)
+  Lockstep: no timer; step ``k`` comes from the reliable ``/lockstep/step`` topic
+  (:mod:`ceva_ros.ros.lockstep`) and runs once the inputs stamped ``k - 1`` of every input
+  topic have arrived, then the node acknowledges it.
 - **Stamping.** ``header.stamp = k * Ts`` exactly (integer nanoseconds). Sample indices carried
   in messages are wire indices too; the core's time starts at the node's first sample
   (:meth:`CevaNode.on_tick`).
@@ -391,6 +393,8 @@ class CevaNode(Node):
             else:
                 self._step_sub = self.create_subscription(
                     t.msg_type, t.name, self._on_step, topics.LOCKSTEP_QOS, raw=True)
+        elif self.bus is not None and self.bus.scheduled:
+            self.bus.tickers.append(self)  # ticked by ceva_ros.ros.scheduler.SampleScheduler
         else:
             self._timer = self.create_timer(self.Ts, self._on_timer)
 
@@ -478,7 +482,10 @@ class CevaNode(Node):
             self.set_fault('tick', f'{type(exc).__name__}: {exc}')
 
     def _on_timer(self) -> None:
-        k = (self.ros_now_ns() + self.ts_ns // 2) // self.ts_ns
+        self.tick_realtime((self.ros_now_ns() + self.ts_ns // 2) // self.ts_ns)
+
+    def tick_realtime(self, k: int) -> None:
+        """Real time: run sample ``k`` (from the node's timer, or a SampleScheduler's)."""
         if self.k is not None and k <= self.k:
             return  # early timer: this sample is done already
         now = self._steady_ns()

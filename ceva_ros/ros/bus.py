@@ -26,13 +26,30 @@ from typing import Callable, Dict, List
 
 
 class LocalBus:
-    """FIFO in-process delivery by resolved topic name."""
+    """
+    FIFO in-process delivery by resolved topic name.
 
-    def __init__(self):
+    ``scheduled``: real time, the nodes register in ``tickers`` instead of creating their own
+    timers, and one :class:`ceva_ros.ros.scheduler.SampleScheduler` ticks them all per sample
+    between :meth:`hold` and :meth:`release` (deliveries after every tick of the sample).
+    """
+
+    def __init__(self, scheduled: bool = False):
         self.subscribers: Dict[str, List[Callable]] = {}
         self.queue: deque = deque()
         self.draining = False
         self.delivered = 0
+        self.scheduled = scheduled
+        self.tickers: list = []
+
+    def hold(self) -> None:
+        """Queue deliveries without running them until :meth:`release`."""
+        self.draining = True
+
+    def release(self) -> None:
+        """Run the deliveries queued since :meth:`hold`."""
+        self.draining = False
+        self.drain()
 
     def subscribe(self, topic: str, callback: Callable) -> None:
         """Register ``callback(msg)`` for the resolved topic name."""
