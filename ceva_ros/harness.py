@@ -267,12 +267,12 @@ class Graph:
                 from ceva_ros.ros.graph import build_valve
                 if self.use_bus:
                     from ceva_ros.ros.bus import LocalBus
-                    self.bus = LocalBus(scheduled=not lockstep)
+                    self.bus = LocalBus(scheduled=True)
                 self.nodes = build_valve(self.context, self.namespace, self.params, bus=self.bus,
                                          replace=self.replace)
                 for n in self.nodes:
                     self.executor.add_node(n)
-                if self.bus is not None and self.bus.scheduled:
+                if self.bus is not None and not lockstep:
                     from ceva_ros.ros.scheduler import SampleScheduler
                     self.scheduler = SampleScheduler(self.bus, ts, context=self.context,
                                                      namespace=self.namespace)

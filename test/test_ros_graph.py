@@ -261,3 +261,34 @@ def test_scheduled_realtime_bus_graph_sees_the_inputs_of_the_previous_sample():
         for n in nodes + extra:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_scheduled_lockstep_bus_equals_core_loop_and_names_a_stalled_node():
+    """The clock-driven lockstep of a scheduled bus: exact rows; a missing input stops it."""
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = EventsExecutor(context=ctx)
+    nodes, extra = [], []
+    try:
+        bus = LocalBus(scheduled=True)
+        params = {'*': {'lockstep': True}, 'plant_emulator': {'oil_temp_c': -3.0},
+                  'timing_controller': {'mode': 'paper-sensorless'}}
+        nodes = build_valve(ctx, '/sl', params, bus=bus)
+        collector = Collector(ctx, '/sl', bus)
+        clock = LockstepClock(context=ctx, expected=[n.fqn for n in nodes], bus=bus)
+        extra = [collector, clock]
+        for n in nodes + extra:
+            ex.add_node(n)
+        assert clock.direct and not any(n._ack_pub for n in nodes)
+        assert run_lockstep(ex, clock, SAMPLES, 60.0)
+        assert collector.rows(SAMPLES) == reference(SAMPLES, -3.0, 'paper-sensorless')
+        # the ECU stops taking part: the controller lacks ecu/desired of the last step
+        ecu = nodes[0]
+        bus.tickers.remove(ecu)
+        assert not run_lockstep(ex, clock, 5, 1.0)
+        assert clock.missing() == {'/sl/timing_controller'}
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for n in nodes + extra:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -212,7 +212,8 @@ class Input:
         self.sample = k
         if node.lockstep:
             self.buffer[k] = value
-            node._lockstep_try()
+            if node._pending:
+                node._lockstep_try()
         else:
             self.value = value
             self.value_sample = k
@@ -384,7 +385,11 @@ class CevaNode(Node):
         if self._started:
             return
         self._started = True
-        if self.lockstep:
+        if self.bus is not None and self.bus.scheduled:
+            # ticked by the process's one SampleScheduler (real time) or LockstepClock
+            # (lockstep), which runs every node's sample and then the deliveries
+            self.bus.tickers.append(self)
+        elif self.lockstep:
             self._ack_pub = self._publisher(
                 TimeReference, topics.topic('lockstep_ack').name, topics.LOCKSTEP_QOS)
             t = topics.topic('lockstep_step')
@@ -393,8 +398,6 @@ class CevaNode(Node):
             else:
                 self._step_sub = self.create_subscription(
                     t.msg_type, t.name, self._on_step, topics.LOCKSTEP_QOS, raw=True)
-        elif self.bus is not None and self.bus.scheduled:
-            self.bus.tickers.append(self)  # ticked by ceva_ros.ros.scheduler.SampleScheduler
         else:
             self._timer = self.create_timer(self.Ts, self._on_timer)
 
@@ -520,6 +523,18 @@ class CevaNode(Node):
         self._pending.append(k)
         self._lockstep_try()
 
+    def step_lockstep(self, k: int) -> bool:
+        """
+        Lockstep on a scheduled bus: run step ``k`` now (its inputs ``k - 1`` were delivered).
+
+        Returns False when an input of ``k - 1`` is missing (the step stays pending).
+        """
+        if self._last_done is not None and k <= self._last_done:
+            return True
+        self._pending.append(k)
+        self._lockstep_try()
+        return self._last_done == k
+
     def _lockstep_try(self) -> None:
         while self._pending:
             k = self._pending[0]
@@ -547,6 +562,8 @@ class CevaNode(Node):
                 self._ack(k)
 
     def _ack(self, k: int) -> None:
+        if self._ack_pub is None:
+            return  # scheduled bus: the clock ran the step itself, nothing to acknowledge
         sec, nsec = divmod(k * self.ts_ns, NS_PER_S)
         if self.bus is not None:  # the bus carries (k, source); DDS observers get the message
             self._ack_pub.publish((k, self.fqn),

@@ -11,6 +11,10 @@ Protocol (topics in :mod:`ceva_ros.ros.topics`):
    exactly the inputs of sample ``k - 1``, as the offline bench loop does. It publishes its
    outputs stamped ``k`` and then acknowledges on ``/lockstep/ack`` (``sensor_msgs/
    TimeReference``: header.stamp = ``k * Ts``, source = node FQN).
+   On a *scheduled* in-process bus (:class:`ceva_ros.ros.bus.LocalBus` with ``scheduled``,
+   as the harness builds a one-process bus graph) the clock runs each step on every node
+   itself and delivers the step's messages after all of them ran: the same semantics without
+   step and ack messages (:meth:`LockstepClock._run_batch`).
 3. Pipelined by a window of ``W`` steps (:data:`WINDOW`; 1 on the in-process bus and until
    the first step is complete, so that every node has matched the step topic): the clock
    keeps the steps ``k .. k + W - 1`` published, where ``k`` is the lowest step not yet
@@ -88,6 +92,8 @@ class LockstepClock(Node):
                  window: Optional[int] = None, **kwargs):
         super().__init__(node_name, **kwargs)
         self.bus = bus
+        # a scheduled bus: the clock runs every node's step itself (no step / ack messages)
+        self.direct = bus is not None and getattr(bus, 'scheduled', False)
         self.window = 1 if bus is not None else max(1, WINDOW if window is None else window)
         self.params = SpecParameters(self, CLOCK_SPECS).values
         self.Ts = self.params['Ts']
@@ -168,6 +174,10 @@ class LockstepClock(Node):
 
     def _release(self) -> None:
         """Publish the steps of the window not yet published (up to ``limit``)."""
+        if self.direct:
+            if self.limit is not None and self.k <= self.limit:
+                self._next.reset()  # the steps run in batches from the executor
+            return
         last = self.k + (self.window if self.steps else 1) - 1
         if self.limit is not None:
             last = min(last, self.limit)
@@ -231,15 +241,56 @@ class LockstepClock(Node):
 
     def _publish_next(self) -> None:
         self._next.cancel()
-        self._release()
+        if self.direct:
+            self._run_batch()
+        else:
+            self._release()
+
+    def _run_batch(self) -> None:
+        """
+        Scheduled bus: run up to :data:`BUS_BATCH` steps, each on every node, then deliver.
+
+        Every node runs step ``k`` with the deliveries of step ``k - 1`` (the bus holds the
+        messages of step ``k`` until every node has run it), exactly what the acknowledged
+        protocol guarantees, without its step and ack messages. A node that cannot run its
+        step (an input of ``k - 1`` missing) stops the clock; :meth:`missing` names it.
+        """
+        bus = self.bus
+        ts_ns = self.ts_ns
+        clock_pub = self._clock_pub
+        for _ in range(BUS_BATCH):
+            if self.limit is None or self.k > self.limit:
+                break
+            k = self.k
+            if clock_pub is not None:
+                clock_pub.publish(ClockCodec.pack(*divmod(k * ts_ns, NS_PER_S)))
+            bus.hold()
+            try:
+                ran = [node.step_lockstep(k) for node in bus.tickers]
+            finally:
+                bus.release()
+            self.sent = k
+            self.published = True
+            if not all(ran):
+                return  # stalled: run() times out and missing() says who
+            self.k += 1
+            self.steps += 1
+        self._sent_ns = self._steady.now().nanoseconds
+        if self.limit is not None and self.k <= self.limit:
+            self._next.reset()
+        elif self.future is not None and not self.future.done():
+            self.future.set_result(self.k)
 
     def missing(self) -> Set[str]:
         """Return the expected nodes (FQNs, when known) that have not acknowledged the step."""
+        if self.direct:
+            return {n.fqn for n in self.bus.tickers
+                    if n._last_done is None or n._last_done < self.k}
         names = self.expected_names if self.expected_names is not None else self.sources
         return {n for n in names if self.done_by.get(n, -1) < self.k}
 
     def _on_watchdog(self) -> None:
-        if not self.published or self.done:
+        if self.direct or not self.published or self.done:
             return
         timeout = self._ack_timeout_ns
         if not self.sources:
