@@ -2,8 +2,10 @@
 Node-graph benchmark: the six bench nodes at 1 kHz in real time, then lockstep speed.
 
 Real time, for each layout (``processes``: one process per node, as ``ros2 run`` starts them;
-``one-process``: all nodes in one process and one EventsExecutor), for ``--duration`` seconds
-after discovery:
+``one-process``: all nodes in one process and one EventsExecutor, each node its own timer, DDS
+between them; ``one-process-bus``: all nodes in one process on the in-process bus, one
+:class:`ceva_ros.ros.scheduler.SampleScheduler` timer ticking every node), for ``--duration``
+seconds after discovery:
 
 * per node: achieved rate, period deviation p50 / p99 / max and late ticks (> 1 ms past the
   period, the node's own ``late_tick_margin_s``) from its ``/diagnostics``, and CPU (percent of
@@ -11,10 +13,11 @@ after discovery:
 * per topic: samples lost on the way (a stamp the publisher's node ticked but the harness never
   received) and one-hop latency p50 / p99 (arrival at the harness minus the header stamp).
 
-Then lockstep samples per second in one process (DDS, and the in-process bus) and across
-processes. Goals on the 2-core machine (issue 4): every node >= 995 Hz in its own process,
-period deviation p99 <= 0.5 ms, no message lost, latency p99 <= 1 ms; lockstep >= 10,000
-samples/s in one process and 2,000 across processes.
+Then lockstep samples per second in one process (DDS, and the scheduled in-process bus) and
+across processes. ``benchmarks/rclpy_floor.py`` measures the same topology with nodes that do
+no work: the platform's floor. Goals on the 2-core machine (issue 4): every node >= 995 Hz in
+its own process, period deviation p99 <= 0.5 ms, no message lost, latency p99 <= 1 ms;
+lockstep >= 10,000 samples/s in one process and 2,000 across processes.
 
     .venv/bin/python benchmarks/graph.py --duration 60
     .venv/bin/python benchmarks/graph.py --duration 10 --skip-lockstep --json
@@ -130,7 +133,7 @@ def print_realtime(r: dict) -> None:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--duration', type=float, default=60.0, help='seconds of real time per layout')
-    p.add_argument('--layouts', default='processes,one-process')
+    p.add_argument('--layouts', default='processes,one-process,one-process-bus')
     p.add_argument('--lockstep-samples', type=int, default=3000)
     p.add_argument('--skip-lockstep', action='store_true')
     p.add_argument('--json', action='store_true')
@@ -151,7 +154,7 @@ def main(argv=None) -> int:
     if not args.skip_lockstep:
         print('\n== lockstep (samples per second)')
         for label, single, bus in (('one process, DDS', True, False),
-                                   ('one process, in-process bus', True, True),
+                                   ('one process, scheduled bus', True, True),
                                    ('one process per node', False, False)):
             rate = lockstep(single, bus, args.lockstep_samples, watch)
             out['lockstep'][label] = rate
