@@ -353,9 +353,11 @@ class Graph:
         for t in topics.TOPICS.values():
             if t.qos != 'signal':
                 continue
-            # the graph's own subscribers, the collector's, and the extra ones
-            graph_subs = sum(1 for n in t.subscribers if n in GRAPH_NODES)
-            want = graph_subs + (t.key in self.watch) + self.extra_subscribers
+            # the graph's own subscribers, the collector's (none through DDS on the bus), and
+            # the extra ones
+            want = self.extra_subscribers
+            if self.bus is None:
+                want += sum(1 for n in t.subscribers if n in GRAPH_NODES) + (t.key in self.watch)
             if self.collector.count_subscribers(f'{ns}/{t.name}') < want:
                 return False
         return True
