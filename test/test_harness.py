@@ -105,14 +105,15 @@ def test_run_command_refuses_bad_scenario(capfd):
     assert 'rpm' in capfd.readouterr().err
 
 
-def test_run_command_records_every_sample(tmp_path, capfd):
+@pytest.mark.parametrize('bus', (False, True), ids=('dds', 'bus'))
+def test_run_command_records_every_sample(tmp_path, capfd, bus):
     from ceva_ros.recording.bagtools import read_metadata
     from rosbags.highlevel import AnyReader
     bag = tmp_path / 'bag'
     out = tmp_path / 'report.json'
     rc = main(['run', '--oil-temp', '40', '--cycles', '2', '--controller', 'open-loop',
                '--mode', 'lockstep', '--single-process', '--namespace', '/h6',
-               '--record', str(bag), '--report', str(out)])
+               '--record', str(bag), '--report', str(out)] + (['--bus'] if bus else []))
     assert rc == 0, capfd.readouterr().err
     samples = json.loads(out.read_text())['summary']['samples']
     meta = read_metadata(bag)
