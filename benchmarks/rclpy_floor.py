@@ -194,15 +194,20 @@ def make_lockstep_node(context, name, pubs, subs, on_ack=None):
     return node, st
 
 
-def lockstep_child(names, steps, n_nodes, window):
-    """Run the named lockstep floor nodes (and the clock, if named); print JSON."""
+def start_rclpy():
+    """Return ``(rclpy, context, executor)``: a private Context and its EventsExecutor."""
     import rclpy
-    from ceva_ros.ros.base_node import tune_gc
     from rclpy.experimental import EventsExecutor
-    nodes = topology()
     context = rclpy.Context()
     rclpy.init(context=context)
-    executor = EventsExecutor(context=context)
+    return rclpy, context, EventsExecutor(context=context)
+
+
+def lockstep_child(names, steps, n_nodes, window):
+    """Run the named lockstep floor nodes (and the clock, if named); print JSON."""
+    from ceva_ros.ros.base_node import tune_gc
+    nodes = topology()
+    rclpy, context, executor = start_rclpy()
     built = []
     clock = None
     for name in names:
@@ -270,13 +275,9 @@ def run_lockstep(args) -> int:
 
 def child(names, duration, settle, work_us):
     """Run the named floor nodes in this process; print their statistics as JSON."""
-    import rclpy
     from ceva_ros.ros.base_node import tune_gc
-    from rclpy.experimental import EventsExecutor
     nodes = topology()
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    executor = EventsExecutor(context=context)
+    rclpy, context, executor = start_rclpy()
     built = []
     for name in names:
         pubs, subs = nodes[name]
