@@ -18,6 +18,7 @@ NODE_EXECUTABLES = (
     'ecu_timing_generator',
     'bag_recorder',
     'lockstep_clock',
+    'valve',
 )
 
 setup(

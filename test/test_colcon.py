@@ -31,7 +31,7 @@ PKG = 'ceva_ros'
 #: The node executables of setup.py (``ros2 run ceva_ros <name>``).
 NODE_EXECUTABLES = (
     'plant_emulator', 'detector', 'open_detector', 'close_detector', 'damping_identifier',
-    'timing_controller', 'ecu_timing_generator', 'lockstep_clock', 'bag_recorder')
+    'timing_controller', 'ecu_timing_generator', 'lockstep_clock', 'bag_recorder', 'valve')
 
 #: Not part of the package source: environments, colcon output, caches.
 IGNORED = ('.venv', 'build', 'install', 'log', 'out', '.git', '__pycache__', '*.egg-info',

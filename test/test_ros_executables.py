@@ -13,6 +13,7 @@ import sys
 from ceva_ros.ros import topics
 from ceva_ros.ros.graph import node_factories, overrides
 from ceva_ros.ros.lockstep import spin_until
+from diagnostic_msgs.msg import DiagnosticArray
 import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -103,3 +104,46 @@ def test_config_files_are_current():
         with open(os.path.join(CONFIG, name)) as f:
             assert f.read() == text, (
                 f'config/{name} differs from the ParamSpecs: run python -m ceva_ros.ros.configgen')
+
+
+@pytest.mark.parametrize('lockstep', (False, True), ids=('realtime', 'lockstep'))
+def test_valve_executable_runs_the_whole_graph_in_one_process(lockstep):
+    """``ros2 run ceva_ros valve``: six nodes on the bus, every topic on DDS, one sample clock."""
+    args = ['-r', '__ns:=/vx', '-p', 'oil_temp_c:=-3.0']
+    if lockstep:
+        args += ['-p', 'lockstep:=true']
+    p = start('valve', *args)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = EventsExecutor(context=ctx)
+    node = Node('listener', context=ctx, namespace='/vx')
+    states, diag = [], {}
+    t = topics.topic('valve_state')
+    node.create_subscription(t.msg_type, t.name, states.append, t.sub_qos())
+
+    def on_diag(msg):
+        for st in msg.status:
+            diag[st.name] = {kv.key: kv.value for kv in st.values}
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, topics.DIAGNOSTICS_QOS)
+    ex.add_node(node)
+    try:
+        assert spin_until(ex, lambda: (len(states) >= 300 and len(diag) >= 6)
+                          or p.poll() is not None, 30.0)
+        assert p.poll() is None, p.stderr.read()
+        names = {f'/vx/{n}' for n in ('plant_emulator', 'open_detector', 'close_detector',
+                                      'damping_identifier', 'timing_controller',
+                                      'ecu_timing_generator')}
+        assert names <= set(diag)
+        oil = list(topics.VALVE_STATE_CHANNELS).index('oil_temp_c')
+        assert states[-1].position[oil] == pytest.approx(-3.0)  # -p reached the plant
+        ks = [(m.header.stamp.sec * 10 ** 9 + m.header.stamp.nanosec) // 10 ** 6 for m in states]
+        assert ks == sorted(ks) and len(set(ks)) == len(ks)  # one message per sample, in order
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=10) == 0
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -667,9 +667,11 @@ def tune_gc() -> None:
     gc.set_threshold(10_000, 50, 1_000_000_000)
 
 
-def run_node(node_factory: Callable[..., Node], args: Optional[List[str]] = None) -> int:
+def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None) -> int:
     """
     Run one node until SIGINT/SIGTERM: the ``main()`` of every node executable.
+
+    ``node_factory(context=)`` returns the node, or a list of nodes to run in one executor.
 
     LOCALHOST discovery unless the user set otherwise; EventsExecutor with a finite timeout (it
     otherwise ignores signals); an invalid parameter ends the process with status 2 and the
@@ -692,16 +694,18 @@ def run_node(node_factory: Callable[..., Node], args: Optional[List[str]] = None
             stopped.set_result(signum)
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
-    node = None
+    nodes = []
     executor = None
     try:
         try:
-            node = node_factory(context=context)
+            made = node_factory(context=context)
         except ValueError as exc:
             print(f'error: {exc}', file=sys.stderr)
             return 2
+        nodes = list(made) if isinstance(made, (list, tuple)) else [made]
         executor = EventsExecutor(context=context)
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         tune_gc()
         # One long spin rather than a spin_once per event (about 20 % less CPU at 1 kHz); the
         # finite timeout keeps the EventsExecutor firing timers and the loop checking context.
@@ -713,6 +717,6 @@ def run_node(node_factory: Callable[..., Node], args: Optional[List[str]] = None
             signal.signal(s, h)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown(context=context)

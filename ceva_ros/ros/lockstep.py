@@ -175,7 +175,7 @@ class LockstepClock(Node):
     def _release(self) -> None:
         """Publish the steps of the window not yet published (up to ``limit``)."""
         if self.direct:
-            if self.limit is not None and self.k <= self.limit:
+            if self.limit is None or self.k <= self.limit:
                 self._next.reset()  # the steps run in batches from the executor
             return
         last = self.k + (self.window if self.steps else 1) - 1
@@ -259,7 +259,7 @@ class LockstepClock(Node):
         ts_ns = self.ts_ns
         clock_pub = self._clock_pub
         for _ in range(BUS_BATCH):
-            if self.limit is None or self.k > self.limit:
+            if self.limit is not None and self.k > self.limit:
                 break
             k = self.k
             if clock_pub is not None:
@@ -276,7 +276,7 @@ class LockstepClock(Node):
             self.k += 1
             self.steps += 1
         self._sent_ns = self._steady.now().nanoseconds
-        if self.limit is not None and self.k <= self.limit:
+        if self.limit is None or self.k <= self.limit:
             self._next.reset()
         elif self.future is not None and not self.future.done():
             self.future.set_result(self.k)
