@@ -6,7 +6,7 @@
     Ts: 0.001
     # lockstep mode: steps come from /lockstep/step under use_sim_time instead of a wall-clock timer [1], true or false, read-only
     lockstep: false
-    # real time: an input older than this is stale [s], (0, 10] s
+    # real time: an input not refreshed for this long (wall time, and as many of the node's own ticks) is stale [s], (0, 10] s
     input_timeout_s: 0.02
     # period of /diagnostics (steady time) [s], [0.01, 60] s, read-only
     diagnostics_period_s: 1.0

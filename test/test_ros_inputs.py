@@ -98,7 +98,10 @@ def test_bad_messages_refused_counted_and_reported(graph):
     assert reasons['servo command out of range'] == 2
     assert reasons['wrong length'] == 1 and reasons['wrong names'] == 1
     ticks = plant.ticks
-    assert spin_until(ex, lambda: bench.plant_status()[1].get('inputs_refused') == '6', 10.0)
+    # a diagnostics window in which the plant ticked (its first windows can precede its first
+    # tick: seen here up to 0.7 s after start-up, while the test's publisher was discovered)
+    assert spin_until(ex, lambda: bench.plant_status()[1].get('inputs_refused') == '6'
+                      and float(bench.plant_status()[1]['achieved_rate_hz']) > 0.0, 10.0)
     st, values = bench.plant_status()
     assert st.level == DiagnosticStatus.WARN
     assert values['refused servo/command: wrong length'] == '1'
@@ -124,3 +127,42 @@ def test_plant_deenergises_when_commands_stop(graph):
     assert int(values['inputs_stale']) >= 1
     bench.volts = 0.0  # commands again: the fault clears
     assert spin_until(ex, lambda: not plant.faults, 5.0)
+
+
+def test_a_stall_of_the_receiver_itself_is_not_a_lost_command(graph):
+    """
+    Stale needs input_timeout_s of wall time *and* of the node's own ticks without a message.
+
+    The plant is ticked by hand on a fake steady clock (no executor): after a 60 ms freeze of
+    its own process (one late tick) the command is still fresh; 21 ticks without a command
+    later it is stale and the servo is de-energised.
+    """
+    import time
+    from ceva_ros.ros.codec import JointCodec
+    ctx, ex, nodes = graph
+    plant = PlantEmulatorNode(context=ctx, parameter_overrides=[
+        Parameter('input_timeout_s', value=0.02)])
+    nodes.append(plant)
+    plant._timer.cancel()
+    fake = [0]
+    plant._steady_ns = lambda: fake[0]
+    codec = JointCodec(('servo_valve',), ('effort',))
+    k = time.time_ns() // TS_NS
+
+    def deliver(k):
+        plant.command._on_msg(codec.pack(*divmod(k * TS_NS, 10 ** 9), (), (), (12.0,)))
+
+    deliver(k)
+    plant.tick_realtime(k + 1)
+    assert plant.command.value == 12.0 and not plant.deenergised
+    fake[0] += 60 * TS_NS  # the whole process froze for 60 ms
+    plant.tick_realtime(k + 61)
+    assert not plant.deenergised and 'servo_command_lost' not in plant.faults
+    for i in range(21):  # the process runs again, but no command arrives
+        fake[0] += TS_NS
+        plant.tick_realtime(k + 62 + i)
+    assert plant.deenergised and 'servo_command_lost' in plant.faults
+    deliver(k + 83)  # commands again: fresh at once
+    fake[0] += TS_NS
+    plant.tick_realtime(k + 84)
+    assert not plant.deenergised

@@ -57,8 +57,9 @@ BASE_SPECS = (
               read_only=True),
     ParamSpec('lockstep', False, '1', 'lockstep mode: steps come from /lockstep/step under '
               'use_sim_time instead of a wall-clock timer', read_only=True),
-    ParamSpec('input_timeout_s', 0.02, 's', 'real time: an input older than this is stale',
-              low=0.0, high=10.0, low_exclusive=True),
+    ParamSpec('input_timeout_s', 0.02, 's', 'real time: an input not refreshed for this long '
+              '(wall time, and as many of the node\'s own ticks) is stale', low=0.0, high=10.0,
+              low_exclusive=True),
     ParamSpec('diagnostics_period_s', 1.0, 's', 'period of /diagnostics (steady time)',
               low=0.01, high=60.0, read_only=True),
     ParamSpec('late_tick_margin_s', 1e-3, 's', 'a tick whose period exceeds Ts by more than '
@@ -152,6 +153,7 @@ class Input:
         self.value_sample: Optional[int] = None
         self.sample: Optional[int] = None
         self.received_ns: Optional[int] = None
+        self.received_tick = 0
         self.lockstep_required = lockstep_required
         self.refused: Dict[str, int] = {}
         self.accepted = 0
@@ -218,12 +220,25 @@ class Input:
             self.value = value
             self.value_sample = k
             self.received_ns = node._steady_ns()
+            self.received_tick = node.ticks
 
     def fresh(self, now_steady_ns: int) -> bool:
-        """Real time: True if a good message arrived within ``input_timeout_s``."""
+        """
+        Real time: True unless no good message arrived for ``input_timeout_s``.
+
+        Stale needs both: ``input_timeout_s`` of wall time since the last good message, and
+        the node's own ticks since then spanning ``input_timeout_s`` (``ticks * Ts``). A stall
+        of the receiving process itself (every node of it frozen for tens of ms, then one late
+        tick before the queued messages are taken) is therefore not taken for a lost sender;
+        a sender that stopped is still caught after ``input_timeout_s`` of ticking.
+        """
         if self.received_ns is None:
             return False
-        return now_steady_ns - self.received_ns <= self.node.input_timeout_ns
+        node = self.node
+        timeout = node.input_timeout_ns
+        if now_steady_ns - self.received_ns <= timeout:
+            return True
+        return (node.ticks - self.received_tick) * node.ts_ns <= timeout
 
 
 class JointOutput:
