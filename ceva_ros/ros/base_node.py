@@ -58,7 +58,7 @@ BASE_SPECS = (
     ParamSpec('lockstep', False, '1', 'lockstep mode: steps come from /lockstep/step under '
               'use_sim_time instead of a wall-clock timer', read_only=True),
     ParamSpec('input_timeout_s', 0.02, 's', 'real time: an input not refreshed for this long '
-              '(wall time, and as many of the node\'s own ticks) is stale', low=0.0, high=10.0,
+              "(wall time, and as many of the node's own ticks) is stale", low=0.0, high=10.0,
               low_exclusive=True),
     ParamSpec('diagnostics_period_s', 1.0, 's', 'period of /diagnostics (steady time)',
               low=0.01, high=60.0, read_only=True),
