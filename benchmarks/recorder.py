@@ -5,7 +5,10 @@ Prints messages per second written, dropped messages per topic (published minus 
 the recorder's CPU (percent of one core, from /proc) and the bag size per minute.
 
 The graph (``--graph real``: the six nodes of one valve from ``ceva_ros.ros.graph`` in one
-process; ``--graph synthetic``: five JointState and one TimeReference publishers at 1 kHz) runs
+process, each its own timer, DDS between them; ``--graph valve``: the same six on the scheduled
+in-process bus, as ``ros2 run ceva_ros valve`` runs them, every topic still published to DDS for
+the recorder; ``--graph synthetic``: five JointState and one TimeReference publishers at 1 kHz)
+runs
 in a child process that counts every ``publish`` call. It builds its nodes but does not spin
 them until every publisher has matched the recorder, so that no message is published before the
 recorder can receive it; after ``--duration`` s it stops, waits for the acknowledgements of the
@@ -13,6 +16,10 @@ reliable publishers, and prints its counts. Then the recorder gets SIGINT and th
 is compared with the counts.
 
     .venv/bin/python benchmarks/recorder.py --duration 600 --graph real
+    .venv/bin/python benchmarks/recorder.py --duration 600 --graph valve
+
+For the bench graphs it also prints each node's ticks, achieved rate, skipped samples, late
+ticks, fault events (e.g. ``servo_command_lost``) and stale-input events.
 """
 
 import argparse
@@ -44,9 +51,17 @@ def graph_main(args):
     from rclpy.signals import SignalHandlerOptions
     context = Context()
     rclpy.init(context=context, signal_handler_options=SignalHandlerOptions.NO)
+    bench_nodes = []
     if args.graph == 'real':
         from ceva_ros.ros.graph import build_valve
-        nodes = build_valve(context)
+        nodes = bench_nodes = build_valve(context)
+    elif args.graph == 'valve':
+        from ceva_ros.ros.bus import LocalBus
+        from ceva_ros.ros.graph import build_valve
+        from ceva_ros.ros.scheduler import SampleScheduler
+        bus = LocalBus(scheduled=True)
+        bench_nodes = build_valve(context, bus=bus)
+        nodes = bench_nodes + [SampleScheduler(bus, 1e-3, context=context)]
     else:
         from ceva_ros.recording.synthetic import SyntheticPublishers
         pubs = SyntheticPublishers(
@@ -87,7 +102,7 @@ def graph_main(args):
     executor = EventsExecutor(context=context)
     for node in nodes:
         executor.add_node(node)
-    if args.graph == 'real':
+    if bench_nodes:
         from ceva_ros.ros.base_node import tune_gc
         tune_gc()  # as the node executables do
     t0 = time.monotonic()
@@ -100,7 +115,13 @@ def graph_main(args):
         for timer in list(node.timers):
             node.destroy_timer(timer)
     acked = all(p.wait_for_all_acked(Duration(seconds=10)) for p in publishers)
-    print(json.dumps({'sent': counts, 'elapsed_s': elapsed, 'acked': acked}), flush=True)
+    node_stats = {n.fqn: {'ticks': n.ticks, 'rate_hz': round(n.ticks / elapsed, 1),
+                          'skipped_samples': n.skipped_samples, 'late_ticks': n.late_ticks,
+                          'fault_events': n.fault_events,
+                          'stale_events': sum(i.stale_events for i in n.inputs.values())}
+                  for n in bench_nodes}
+    print(json.dumps({'sent': counts, 'elapsed_s': elapsed, 'acked': acked,
+                      'nodes': node_stats}), flush=True)
     for node in nodes:
         node.destroy_node()
     rclpy.shutdown(context=context)
@@ -111,7 +132,7 @@ def main(argv=None):
     """Run the benchmark and print its figures."""
     p = argparse.ArgumentParser(description='bag_recorder benchmark')
     p.add_argument('--duration', type=float, default=5.0, help='seconds of publishing')
-    p.add_argument('--graph', choices=('real', 'synthetic', 'auto'), default='auto')
+    p.add_argument('--graph', choices=('real', 'valve', 'synthetic', 'auto'), default='auto')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap')
     p.add_argument('--out', help='bag directory (default: a temporary one, removed)')
     p.add_argument('--json', action='store_true', help='print the figures as JSON')
@@ -162,6 +183,7 @@ def main(argv=None):
         'published': sent,
         'recorder_cpu_percent_of_core': round(100.0 * (cpu1 - cpu0) / (t1 - t0), 1),
         'bag_mib_per_min': round(size / 2**20 / elapsed * 60.0, 2),
+        'nodes': result.get('nodes', {}),
     }
     if tmp is not None:
         shutil.rmtree(tmp)
@@ -177,6 +199,12 @@ def main(argv=None):
         print('per topic: published / in bag / dropped')
         for t in sorted(sent):
             print(f'  {t}: {sent[t]} / {in_bag.get(t, 0)} / {figures["dropped"][t]}')
+        if figures['nodes']:
+            print('per node: ticks / rate Hz / skipped samples / late ticks / fault events / '
+                  'stale-input events')
+            for name, v in sorted(figures['nodes'].items()):
+                print(f'  {name}: {v["ticks"]} / {v["rate_hz"]} / {v["skipped_samples"]} / '
+                      f'{v["late_ticks"]} / {v["fault_events"]} / {v["stale_events"]}')
     return 0 if all(v == 0 for v in figures['dropped'].values()) else 1
 
 
