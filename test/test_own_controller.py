@@ -5,6 +5,7 @@ import sys
 
 from ceva_ros.core.bench import Bench, Scenario
 from ceva_ros.harness import Graph
+import pytest
 
 EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'examples')
 sys.path.insert(0, EXAMPLES)
@@ -12,7 +13,8 @@ sys.path.insert(0, EXAMPLES)
 from fixed_advance_controller import FixedAdvanceController  # noqa: E402,I100
 
 
-def test_fixed_advance_controller_replaces_the_timing_controller():
+@pytest.mark.parametrize('bus', (False, True), ids=('dds', 'scheduled-bus'))
+def test_fixed_advance_controller_replaces_the_timing_controller(bus):
     sc = Scenario(oil_temp_c=-3.0, cycles=4, controller='open-loop')
     open_loop = Bench(sc).run().cycles()
 
@@ -24,7 +26,7 @@ def test_fixed_advance_controller_replaces_the_timing_controller():
                                          if p.name in ('lockstep', 'Ts', 'advance_samples')]
         return FixedAdvanceController(**kwargs)
 
-    with Graph(sc, 'lockstep', single_process=True, namespace='/own',
+    with Graph(sc, 'lockstep', single_process=True, namespace='/own', bus=bus,
                replace={'timing_controller': factory}) as g:
         g.run()
         cycles = g.cycles()
