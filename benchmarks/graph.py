@@ -124,10 +124,12 @@ def print_realtime(r: dict) -> None:
     print(f'{"topic (at the harness)":32s} {"received":>9} {"gaps":>6} {"lat p50":>8} '
           f'{"lat p99":>8}')
     for key, v in r['topics'].items():
-        print(f'{key:32s} {v["received"]:9d} {v["gaps"]:6d} {v["latency_p50_ms"]:8.3f} '
-              f'{v["latency_p99_ms"]:8.3f}')
+        lat = [v['latency_p50_ms'], v['latency_p99_ms']]
+        p50, p99 = ('-', '-') if lat[0] != lat[0] else (f'{lat[0]:.3f}', f'{lat[1]:.3f}')
+        print(f'{key:32s} {v["received"]:9d} {v["gaps"]:6d} {p50:>8} {p99:>8}')
     print('(gaps = samples missing between the first and last stamp received: ticks the '
-          'publisher skipped plus messages lost)')
+          'publisher skipped plus messages lost; latency "-": the harness is on the in-process '
+          'bus, delivered after the sample)')
 
 
 def main(argv=None) -> int:
