@@ -29,6 +29,16 @@ def start(module, *ros_args):
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def stop(p, ex, node, ctx):
+    """Tear down a test's process, executor, listener node and context (in ``finally``)."""
+    if p.poll() is None:
+        p.kill()
+        p.wait()
+    ex.shutdown(timeout_sec=1.0)
+    node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+
+
 def config_values(name):
     with open(os.path.join(CONFIG, f'{name}.yaml')) as f:
         doc = yaml.safe_load(f)
@@ -90,12 +100,7 @@ def test_executable_publishes_and_stops_on_sigterm():
         p.send_signal(signal.SIGTERM)
         assert p.wait(timeout=10) == 0
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-        ex.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        stop(p, ex, node, ctx)
 
 
 def test_config_files_are_current():
@@ -141,9 +146,4 @@ def test_valve_executable_runs_the_whole_graph_in_one_process(lockstep):
         p.send_signal(signal.SIGTERM)
         assert p.wait(timeout=10) == 0
     finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
-        ex.shutdown(timeout_sec=1.0)
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+        stop(p, ex, node, ctx)
