@@ -19,7 +19,7 @@ no work: the platform's floor. Goals on the 2-core machine (issue 4): every node
 its own process, period deviation p99 <= 0.5 ms, no message lost, latency p99 <= 1 ms;
 lockstep >= 10,000 samples/s in one process and 2,000 across processes.
 
-    .venv/bin/python benchmarks/graph.py --duration 60
+    .venv/bin/python benchmarks/graph.py --duration 60 --plot docs/figures/graph-realtime.png
     .venv/bin/python benchmarks/graph.py --duration 10 --skip-lockstep --json
 """
 
@@ -83,6 +83,8 @@ def realtime(layout: str, duration: float, ts: float = 1e-3, watch=WATCHED) -> d
                 'late_ticks': int(windows[-1]['late_ticks']) - int(windows[0]['late_ticks']),
                 'skipped_samples': int(windows[-1]['skipped_samples'])
                 - int(windows[0]['skipped_samples']),
+                'rate_series_hz': [float(x['achieved_rate_hz']) for x in w],
+                'p99_series_ms': [float(x['period_dev_p99_ms']) for x in w],
             }
         if single:
             nodes['(whole process)'] = {'cpu_pct': 100.0 * (cpu1[0] - cpu0[0]) / wall}
@@ -132,6 +134,35 @@ def print_realtime(r: dict) -> None:
           'bus, delivered after the sample)')
 
 
+def plot(results, path: str) -> None:
+    """PNG: per layout, every node's achieved rate and period p99 per diagnostics window."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, len(results), figsize=(5 * len(results), 6), sharey='row',
+                             squeeze=False)
+    for col, r in enumerate(results):
+        ax_rate, ax_p99 = axes[0][col], axes[1][col]
+        for name, v in r['nodes'].items():
+            if 'rate_series_hz' not in v:
+                continue
+            label = name.rsplit('/', 1)[-1]
+            ax_rate.plot(v['rate_series_hz'], lw=1, label=label)
+            ax_p99.plot(v['p99_series_ms'], lw=1, label=label)
+        ax_rate.axhline(995, color='k', ls='--', lw=0.8)
+        ax_p99.axhline(0.5, color='k', ls='--', lw=0.8)
+        ax_rate.set_title(f'{r["layout"]} ({r["duration_s"]:.0f} s)')
+        ax_rate.set_ylabel('achieved rate per 1 s window [Hz]')
+        ax_p99.set_ylabel('period deviation p99 per window [ms]')
+        ax_p99.set_xlabel('diagnostics window [s]')
+        ax_p99.set_yscale('log')
+    axes[0][0].legend(fontsize=7, loc='lower left')
+    fig.suptitle('node graph in real time (dashed: the goals 995 Hz and 0.5 ms)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--duration', type=float, default=60.0, help='seconds of real time per layout')
@@ -139,6 +170,7 @@ def main(argv=None) -> int:
     p.add_argument('--lockstep-samples', type=int, default=3000)
     p.add_argument('--skip-lockstep', action='store_true')
     p.add_argument('--json', action='store_true')
+    p.add_argument('--plot', metavar='PNG', help='write the rate / p99 per window figure here')
     p.add_argument('--watch', default=','.join(WATCHED),
                    help='signals the harness subscribes to (default: all seven the run '
                         'reports need; e.g. servo_command for a light observer)')
@@ -153,6 +185,9 @@ def main(argv=None) -> int:
         r = realtime(layout.strip(), args.duration, watch=watch)
         out['realtime'].append(r)
         print_realtime(r)
+    if args.plot and out['realtime']:
+        plot(out['realtime'], args.plot)
+        print(f'wrote {args.plot}')
     if not args.skip_lockstep:
         print('\n== lockstep (samples per second)')
         for label, single, bus in (('one process, DDS', True, False),
