@@ -252,18 +252,16 @@ class LockstepClock(Node):
 
         Every node runs step ``k`` with the deliveries of step ``k - 1`` (the bus holds the
         messages of step ``k`` until every node has run it), exactly what the acknowledged
-        protocol guarantees, without its step and ack messages. A node that cannot run its
+        protocol guarantees, without its step and ack messages. ``/clock`` carries the batch's
+        last step (once per batch). A node that cannot run its
         step (an input of ``k - 1`` missing) stops the clock; :meth:`missing` names it.
         """
         bus = self.bus
-        ts_ns = self.ts_ns
-        clock_pub = self._clock_pub
+        k0 = self.k
         for _ in range(BUS_BATCH):
             if self.limit is not None and self.k > self.limit:
                 break
             k = self.k
-            if clock_pub is not None:
-                clock_pub.publish(ClockCodec.pack(*divmod(k * ts_ns, NS_PER_S)))
             bus.hold()
             try:
                 ran = [node.step_lockstep(k) for node in bus.tickers]
@@ -275,6 +273,11 @@ class LockstepClock(Node):
                 return  # stalled: run() times out and missing() says who
             self.k += 1
             self.steps += 1
+        if self._clock_pub is not None and self.k > k0:
+            # once per batch, the batch's last step: /clock is best effort and nothing in the
+            # process depends on it (rclpy's TimeSource sees only a few per batch anyway)
+            self._clock_pub.publish(ClockCodec.pack(*divmod((self.k - 1) * self.ts_ns,
+                                                            NS_PER_S)))
         self._sent_ns = self._steady.now().nanoseconds
         if self.limit is None or self.k <= self.limit:
             self._next.reset()
