@@ -119,6 +119,16 @@ def run(args) -> int:
             rc = recorder.stop()
             print(f'recorded {args.record} (recorder exit {rc})', file=sys.stderr)
     print_report(report)
+    if args.mode == 'realtime':
+        missing = max(report['summary'].get('missing_samples', {}).values(), default=0)
+        share = missing / max(report['summary'].get('samples', 1), 1)
+        if share > 0.01:
+            hint = ('' if args.single_process and args.bus else
+                    '; --single-process --bus runs every node on one 1 kHz sample clock, which '
+                    'holds 1 kHz where one process per node does not (docs/benchmarks.md)')
+            print(f'note: {100 * share:.1f} % of the samples were skipped: the graph did not hold '
+                  f'1 kHz on this machine, so the per-cycle results differ from lockstep{hint}',
+                  file=sys.stderr)
     if args.report:
         os.makedirs(os.path.dirname(os.path.abspath(args.report)), exist_ok=True)
         with open(args.report, 'w') as f:
