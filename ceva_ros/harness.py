@@ -440,11 +440,15 @@ class Graph:
                     last[0] = got
                     progress(min(got, n), n)
                 return ok
-            if not spin_until(self.executor, enough_with_progress, budget, step_s=0.05):
+
+            def wait(condition, timeout_s):
+                if self.scheduler is not None and self.scheduler.drives_executor:
+                    return self.scheduler.spin(self.executor, condition, timeout_s)
+                return spin_until(self.executor, condition, timeout_s, step_s=0.05)
+            if not wait(enough_with_progress, budget):
                 raise TimeoutError(f'real-time graph delivered too few samples in {budget:g} s')
             # let one more diagnostics period arrive
-            spin_until(self.executor, lambda: len(self.collector.diag) >= len(NODE_EXECUTABLES),
-                       3.0)
+            wait(lambda: len(self.collector.diag) >= len(NODE_EXECUTABLES), 3.0)
         self.samples_run = n
         self.wall_s = (steady.now().nanoseconds - t0) / 1e9
 

@@ -20,6 +20,7 @@ from ceva_ros.ros.base_node import NS_PER_S, stamp_ns
 from ceva_ros.ros.bus import LocalBus
 from ceva_ros.ros.graph import build_valve
 from ceva_ros.ros.lockstep import LockstepClock, run_lockstep, spin_until
+import pytest
 import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -291,4 +292,56 @@ def test_scheduled_lockstep_bus_equals_core_loop_and_names_a_stalled_node():
         ex.shutdown(timeout_sec=1.0)
         for n in nodes + extra:
             n.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize('catch_up, skipped', [(5, 0), (0, 3)])
+def test_scheduler_spin_catches_up_a_late_sample_or_skips_it(catch_up, skipped):
+    """
+    SampleScheduler.spin on a fake clock: one tick takes 3.5 ms.
+
+    With ``max_catch_up_samples`` 5 the three samples it overran run late, back to back (no
+    sample lost); with 0 they are skipped and counted. The timer is back on afterwards.
+    """
+    from ceva_ros.ros.scheduler import SampleScheduler
+    from rclpy.parameter import Parameter
+
+    class Ticker:
+        def __init__(self):
+            self.ks = []
+
+        def tick_realtime(self, k, steady_ns):
+            self.ks.append(k)
+            if len(self.ks) == 10:
+                fake[0] += 3_500_000  # a long tick
+
+    fake = [10 ** 15]
+
+    def now():
+        fake[0] += 50_000  # every reading of the clock moves it on by 50 us
+        return fake[0]
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = EventsExecutor(context=ctx)
+    sched = None
+    try:
+        bus = LocalBus(scheduled=True)
+        ticker = Ticker()
+        bus.tickers.append(ticker)
+        sched = SampleScheduler(bus, TS, context=ctx, parameter_overrides=[
+            Parameter('max_catch_up_samples', value=catch_up),
+            Parameter('spin_margin_s', value=1e-3)])  # never sleep: the clock is fake
+        sched._now_ns = now
+        ex.add_node(sched)
+        assert sched.spin(ex, lambda: len(ticker.ks) >= 30, timeout_s=10.0)
+        ks = ticker.ks
+        assert all(b > a for a, b in zip(ks, ks[1:]))  # in order, each sample once
+        gaps = sum(b - a - 1 for a, b in zip(ks, ks[1:]))
+        assert gaps == skipped and sched.skipped == skipped
+        assert not sched._timer.is_canceled()
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        if sched is not None:
+            sched.destroy_node()
         rclpy.try_shutdown(context=ctx)

@@ -472,8 +472,9 @@ class CevaNode(Node):
             self.late_margin_ns = int(value * NS_PER_S)
         self.on_parameter(name, value)
 
-    def _account(self, k: int) -> None:
-        steady = self._steady_ns()
+    def _account(self, k: int, steady: Optional[int] = None) -> None:
+        if steady is None:
+            steady = self._steady_ns()
         if self._last_tick_steady is not None:
             period = steady - self._last_tick_steady
             if not self.lockstep:
@@ -489,8 +490,8 @@ class CevaNode(Node):
         self.ticks += 1
         self._window_ticks += 1
 
-    def _run(self, k: int) -> None:
-        self._account(k)
+    def _run(self, k: int, steady: Optional[int] = None) -> None:
+        self._account(k, steady)
         if self.k_origin is None:
             self.k_origin = k
         try:
@@ -502,18 +503,24 @@ class CevaNode(Node):
     def _on_timer(self) -> None:
         self.tick_realtime((self.ros_now_ns() + self.ts_ns // 2) // self.ts_ns)
 
-    def tick_realtime(self, k: int) -> None:
-        """Real time: run sample ``k`` (from the node's timer, or a SampleScheduler's)."""
+    def tick_realtime(self, k: int, steady_ns: Optional[int] = None) -> None:
+        """
+        Real time: run sample ``k`` (from the node's timer, or a SampleScheduler's).
+
+        ``steady_ns``: when the sample started (a SampleScheduler passes its own tick time, so
+        that every node of the process accounts the period of the one sample clock that drives
+        it); default now.
+        """
         if self.k is not None and k <= self.k:
             return  # early timer: this sample is done already
-        now = self._steady_ns()
+        now = self._steady_ns() if steady_ns is None else steady_ns
         self.tick_steady_ns = now
         for inp in self.inputs.values():
             fresh = inp.fresh(now)
             if inp.was_fresh and not fresh:
                 inp.stale_events += 1
             inp.was_fresh = fresh
-        self._run(k)
+        self._run(k, now)
 
     # --- lockstep -------------------------------------------------------------------------------
     def _on_step(self, msg) -> None:
@@ -722,10 +729,16 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None)
         for node in nodes:
             executor.add_node(node)
         tune_gc()
-        # One long spin rather than a spin_once per event (about 20 % less CPU at 1 kHz); the
-        # finite timeout keeps the EventsExecutor firing timers and the loop checking context.
+        # a node that drives the samples itself (SampleScheduler.spin: the whole valve in one
+        # process) runs the loop; else one long spin rather than a spin_once per event (about
+        # 20 % less CPU at 1 kHz), whose finite timeout keeps the EventsExecutor firing timers
+        # and the loop checking context.
+        driver = next((n for n in nodes if getattr(n, 'drives_executor', False)), None)
         while not stop and context.ok():
-            executor.spin_until_future_complete(stopped, timeout_sec=0.25)
+            if driver is not None:
+                driver.spin(executor, lambda: bool(stop) or not context.ok())
+            else:
+                executor.spin_until_future_complete(stopped, timeout_sec=0.25)
         return 0
     finally:
         for s, h in old.items():
