@@ -53,12 +53,13 @@ def pct(values, q):
     return s[min(len(s) - 1, int(q * len(s)))]
 
 
-def realtime(layout: str, duration: float, ts: float = 1e-3, watch=WATCHED) -> dict:
+def realtime(layout: str, duration: float, ts: float = 1e-3, watch=WATCHED,
+             scheduler_params=None) -> dict:
     """Run the graph in real time for ``duration`` s; return per-node and per-topic figures."""
     sc = Scenario(oil_temp_c=20.0, cycles=10, controller='paper-sensorless')
     single = layout in ('one-process', 'one-process-bus')
     g = Graph(sc, 'realtime', single_process=single, bus=layout == 'one-process-bus',
-              namespace='/bench', latency=True, watch=watch)
+              namespace='/bench', latency=True, watch=watch, scheduler_params=scheduler_params)
     with g:
         pids = [p.pid for p in g.procs] if not single else [os.getpid()]
         cpu0 = [cpu_seconds(p) for p in pids]
@@ -171,18 +172,24 @@ def main(argv=None) -> int:
     p.add_argument('--skip-lockstep', action='store_true')
     p.add_argument('--json', action='store_true')
     p.add_argument('--plot', metavar='PNG', help='write the rate / p99 per window figure here')
+    p.add_argument('--spin-margin', type=float, default=None, metavar='S',
+                   help="one-process-bus: the SampleScheduler's spin_margin_s (0: its timer)")
+    p.add_argument('--catch-up', type=int, default=None, metavar='N',
+                   help="one-process-bus: the SampleScheduler's max_catch_up_samples")
     p.add_argument('--watch', default=','.join(WATCHED),
                    help='signals the harness subscribes to (default: all seven the run '
                         'reports need; e.g. servo_command for a light observer)')
     args = p.parse_args(argv)
     watch = tuple(w.strip() for w in args.watch.split(',') if w.strip())
+    sched = {k: v for k, v in (('spin_margin_s', args.spin_margin),
+                               ('max_catch_up_samples', args.catch_up)) if v is not None}
     print(f'settings: duration {args.duration:g} s per layout, layouts {args.layouts}, lockstep '
           f'{args.lockstep_samples} samples, harness watches {",".join(watch)}, '
-          f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, '
+          f'scheduler {sched or "defaults"}, ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}, '
           f'discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}, {os.cpu_count()} cores')
     out = {'realtime': [], 'lockstep': {}}
     for layout in [x for x in args.layouts.split(',') if x.strip()]:
-        r = realtime(layout.strip(), args.duration, watch=watch)
+        r = realtime(layout.strip(), args.duration, watch=watch, scheduler_params=sched)
         out['realtime'].append(r)
         print_realtime(r)
     if args.plot and out['realtime']:

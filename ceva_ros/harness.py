@@ -211,7 +211,7 @@ class Graph:
                  namespace: str = '/ceva', domain_id: Optional[int] = None, bus: bool = False,
                  discovery_timeout_s: float = 30.0, log=None, latency: bool = False,
                  extra_subscribers: int = 0, replace: Optional[Dict[str, Any]] = None,
-                 watch=WATCHED):
+                 watch=WATCHED, scheduler_params: Optional[Dict[str, Any]] = None):
         if mode not in ('lockstep', 'realtime'):
             raise ValueError(f'parameter mode={mode!r} not allowed: one of lockstep, realtime')
         self.scenario = scenario
@@ -228,6 +228,8 @@ class Graph:
         self.replace = dict(replace or {})
         # signals the collector records (fewer: lighter, for benchmarks; results need all)
         self.watch = tuple(watch)
+        # parameters of the SampleScheduler (one process, bus, real time)
+        self.scheduler_params = dict(scheduler_params or {})
         self.log = log or (lambda text: None)
         self.reference = reference_for(scenario)
         self.params = node_params(scenario, mode, self.reference)
@@ -274,8 +276,10 @@ class Graph:
                     self.executor.add_node(n)
                 if self.bus is not None and not lockstep:
                     from ceva_ros.ros.scheduler import SampleScheduler
-                    self.scheduler = SampleScheduler(self.bus, ts, context=self.context,
-                                                     namespace=self.namespace)
+                    from ceva_ros.ros.graph import overrides
+                    self.scheduler = SampleScheduler(
+                        self.bus, ts, context=self.context, namespace=self.namespace,
+                        parameter_overrides=overrides(self.scheduler_params))
                     self.executor.add_node(self.scheduler)
             else:
                 self._start_processes()
