@@ -107,6 +107,9 @@ def graph_main(args):
         tune_gc()  # as the node executables do
     t0 = time.monotonic()
     print(json.dumps({'go': ready}), flush=True)
+    driver = next((n for n in nodes if getattr(n, 'drives_executor', False)), None)
+    if driver is not None:  # the valve executable's loop (SampleScheduler.spin)
+        driver.spin(executor, lambda: time.monotonic() - t0 >= args.duration)
     while time.monotonic() - t0 < args.duration:
         executor.spin_once(timeout_sec=0.1)
     elapsed = time.monotonic() - t0
