@@ -127,3 +127,23 @@ def test_run_command_records_every_sample(tmp_path, capfd, bus):
         lifts = [reader.deserialize(raw, c.msgtype).position[0]
                  for c, _, raw in reader.messages(connections=conns)]
     assert len(lifts) == samples and max(lifts) == pytest.approx(7.1e-3)
+
+
+@pytest.mark.parametrize('missing, single_bus, note', [
+    (0, False, None), (50, False, '--single-process --bus'), (50, True, 'skipped')])
+def test_run_command_says_when_real_time_skipped_samples(monkeypatch, capfd, missing,
+                                                         single_bus, note):
+    """A real-time report with > 1 % of its samples missing gets a note (and the way out)."""
+    import ceva_ros.harness as harness
+    report = {'cycles': [], 'timing': {},
+              'summary': {'samples': 1000, 'missing_samples': {'servo_command': missing}}}
+    monkeypatch.setattr(harness, 'run_graph', lambda *a, **k: report)
+    argv = ['run', '--mode', 'realtime', '--cycles', '1']
+    rc = main(argv + (['--single-process', '--bus'] if single_bus else []))
+    assert rc == 0
+    err = capfd.readouterr().err
+    if note is None:
+        assert 'skipped' not in err
+    else:
+        assert f'{missing / 10:.1f} % of the samples were skipped' in err and note in err
+        assert ('--single-process --bus runs' in err) is (not single_bus)
