@@ -345,3 +345,42 @@ def test_scheduler_spin_catches_up_a_late_sample_or_skips_it(catch_up, skipped):
         if sched is not None:
             sched.destroy_node()
         rclpy.try_shutdown(context=ctx)
+
+
+def test_scheduler_spin_serves_the_executor_when_ticks_leave_no_time():
+    """Ticks of 1.5 ms, a 1 ms spin margin: no sample leaves time to wait, timers still fire."""
+    from ceva_ros.ros.scheduler import SampleScheduler
+    import time as _time
+
+    class SlowTicker:
+        ticks = 0
+
+        def tick_realtime(self, k, steady_ns):
+            SlowTicker.ticks += 1
+            end = _time.monotonic_ns() + 1_500_000
+            while _time.monotonic_ns() < end:
+                pass
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = EventsExecutor(context=ctx)
+    nodes = []
+    try:
+        bus = LocalBus(scheduled=True)
+        bus.tickers.append(SlowTicker())
+        from rclpy.parameter import Parameter
+        sched = SampleScheduler(bus, TS, context=ctx, parameter_overrides=[
+            Parameter('spin_margin_s', value=1e-3)])
+        other = Node('other', context=ctx)
+        fired = []
+        other.create_timer(0.02, lambda: fired.append(1))
+        nodes = [sched, other]
+        for n in nodes:
+            ex.add_node(n)
+        assert sched.spin(ex, lambda: len(fired) >= 5, timeout_s=10.0)
+        assert SlowTicker.ticks > 0
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=ctx)

@@ -24,6 +24,10 @@ from ceva_ros.ros.base_node import NS_PER_S
 from ceva_ros.ros.params import SpecParameters
 from rclpy.node import Node
 
+#: SampleScheduler.spin serves the executor at least this often, even when no sample leaves
+#: time to wait in (ns).
+SERVE_EVERY_NS = 10_000_000
+
 SCHEDULER_SPECS = (
     ParamSpec('spin_margin_s', 3e-4, 's', 'SampleScheduler.spin: wait for a sample by spinning '
               'the executor until this long before it, then busy-wait (0: sleep only)',
@@ -89,6 +93,7 @@ class SampleScheduler(Node):
         catch_up = self.params['max_catch_up_samples'] * ts
         end = None if timeout_s is None else time.monotonic_ns() + int(timeout_s * NS_PER_S)
         self._timer.cancel()
+        served = time.monotonic_ns()
         try:
             deadline = (self._now_ns() // ts + 1) * ts
             while not until():
@@ -97,7 +102,13 @@ class SampleScheduler(Node):
                 rem = deadline - self._now_ns()
                 if rem > margin:
                     executor.spin_once(timeout_sec=(rem - margin) / NS_PER_S)
+                    served = time.monotonic_ns()
                     continue
+                if time.monotonic_ns() - served > SERVE_EVERY_NS:
+                    # ticks that leave no time between samples must not starve the executor
+                    # (diagnostics, parameters, DDS): one event now, late samples caught up
+                    executor.spin_once(timeout_sec=0.0)
+                    served = time.monotonic_ns()
                 while self._now_ns() < deadline:
                     pass
                 self.tick(deadline // ts)
