@@ -226,7 +226,7 @@ def test_lockstep_equals_offline_bench_with_cold_start_ramp():
     assert rows == expected
 
 
-def test_scheduled_realtime_bus_graph_sees_the_inputs_of_the_previous_sample():
+def test_scheduled_realtime_bus_graph_sees_the_inputs_of_the_previous_sample(context):
     """
     Check a scheduled real-time bus graph against the core loop, sample by sample.
 
@@ -236,8 +236,7 @@ def test_scheduled_realtime_bus_graph_sees_the_inputs_of_the_previous_sample():
     grid, so no input is stale) instead of from the scheduler's timer.
     """
     from ceva_ros.ros.scheduler import SampleScheduler
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx = context
     nodes, extra = [], []
     try:
         bus = LocalBus(scheduled=True)
@@ -261,13 +260,11 @@ def test_scheduled_realtime_bus_graph_sees_the_inputs_of_the_previous_sample():
     finally:
         for n in nodes + extra:
             n.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
-def test_scheduled_lockstep_bus_equals_core_loop_and_names_a_stalled_node():
+def test_scheduled_lockstep_bus_equals_core_loop_and_names_a_stalled_node(context):
     """The clock-driven lockstep of a scheduled bus: exact rows; a missing input stops it."""
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx = context
     ex = EventsExecutor(context=ctx)
     nodes, extra = [], []
     try:
@@ -292,11 +289,10 @@ def test_scheduled_lockstep_bus_equals_core_loop_and_names_a_stalled_node():
         ex.shutdown(timeout_sec=1.0)
         for n in nodes + extra:
             n.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
 @pytest.mark.parametrize('catch_up, skipped', [(5, 0), (0, 3)])
-def test_scheduler_spin_catches_up_a_late_sample_or_skips_it(catch_up, skipped):
+def test_scheduler_spin_catches_up_a_late_sample_or_skips_it(context, catch_up, skipped):
     """
     SampleScheduler.spin on a fake clock: one tick takes 3.5 ms.
 
@@ -321,8 +317,7 @@ def test_scheduler_spin_catches_up_a_late_sample_or_skips_it(catch_up, skipped):
         fake[0] += 50_000  # every reading of the clock moves it on by 50 us
         return fake[0]
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx = context
     ex = EventsExecutor(context=ctx)
     sched = None
     try:
@@ -344,10 +339,9 @@ def test_scheduler_spin_catches_up_a_late_sample_or_skips_it(catch_up, skipped):
         ex.shutdown(timeout_sec=1.0)
         if sched is not None:
             sched.destroy_node()
-        rclpy.try_shutdown(context=ctx)
 
 
-def test_scheduler_spin_serves_the_executor_when_ticks_leave_no_time():
+def test_scheduler_spin_serves_the_executor_when_ticks_leave_no_time(context):
     """Ticks of 1.5 ms, a 1 ms spin margin: no sample leaves time to wait, timers still fire."""
     from ceva_ros.ros.scheduler import SampleScheduler
     import time as _time
@@ -361,8 +355,7 @@ def test_scheduler_spin_serves_the_executor_when_ticks_leave_no_time():
             while _time.monotonic_ns() < end:
                 pass
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
+    ctx = context
     ex = EventsExecutor(context=ctx)
     nodes = []
     try:
@@ -383,4 +376,3 @@ def test_scheduler_spin_serves_the_executor_when_ticks_leave_no_time():
         ex.shutdown(timeout_sec=1.0)
         for n in nodes:
             n.destroy_node()
-        rclpy.try_shutdown(context=ctx)
