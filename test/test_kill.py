@@ -48,20 +48,37 @@ def now_k():
     return time.time_ns() // 1_000_000
 
 
-def wait_open(g, timeout=10.0):
-    """Spin until the valve is fully open; return that sample."""
+def wait_open(g, timeout=10.0, what='the run'):
+    """Spin until the valve is fully open in a sample recorded from now on; return that sample."""
     start = now_k()
+    store = g.collector.raw['valve_state']
     found = []
+    checked = [start]
 
     def opened():
-        newest = next(reversed(g.collector.raw['valve_state']), start)
-        for k in range(max(start, newest - 50), newest + 1):
-            x = lift(g, k)
-            if x is not None and x > OPEN_M:
-                found.append(k)
-                return True
+        # every sample recorded since the last check (newest first; a few may come late)
+        newest = checked[0]
+        for k in reversed(store):
+            if k <= checked[0] - 50:
+                break
+            newest = max(newest, k)
+            if k >= start:
+                x = lift(g, k)
+                if x is not None and x > OPEN_M:
+                    found.append(k)
+                    return True
+        checked[0] = newest
         return False
-    assert spin_until(g.executor, opened, timeout), 'the valve never opened'
+    if not spin_until(g.executor, opened, timeout):
+        ks = range(start, now_k())
+        cmds = [c for c in (command(g, k) for k in ks) if c is not None]
+        lifts = [x for x in (lift(g, k) for k in ks) if x is not None]
+        raise AssertionError(
+            f'{what}: the valve never opened in {timeout} s ({len(lifts)} lifts recorded, max '
+            f'{max(lifts, default=None)}; {len(cmds)} commands, max {max(cmds, default=None)}); '
+            f'faults { {n: faults_of(g, n) for n in g.bench_nodes} }; '
+            f'dead {g.processes.dead()}; last timing_controller window '
+            f'{(g.collector.diag.get(g.namespace + "/timing_controller") or [None])[-1]}')
     return found[0]
 
 
@@ -74,6 +91,37 @@ def skipped(g):
     """Return the samples skipped so far by every sample clock (a machine too loaded)."""
     return sum(int(w[-1].get('skipped_samples', 0)) + int(w[-1].get('late_ticks', 0))
                for w in g.collector.diag.values() if w)
+
+
+def rejoin(g, node):
+    """
+    Start ``node``'s group again; wait until the loop is whole (the valve cycles, no input lost).
+
+    Fast DDS 2.14's shared memory sometimes never delivers some running writers' data to a
+    process restarted after a SIGKILL (see docs/faults.md); the restarted node then reports
+    those inputs as never arrived. Only then is the group restarted once more.
+    """
+    for attempt in (1, 2):
+        g.restart(node)
+        seen = {n: len(g.collector.diag.get(f'{g.namespace}/{n}', [])) for n in g.bench_nodes}
+
+        def whole():
+            return all(any('_lost' not in w.get('faults', '') for w in
+                           g.collector.diag.get(f'{g.namespace}/{n}', [])[seen[n]:])
+                       for n in g.bench_nodes)
+        try:
+            wait_open(g, timeout=20.0, what=f'{node} restarted')
+            if spin_until(g.executor, whole, 15.0):
+                return
+        except AssertionError:
+            if attempt == 2:
+                raise
+        never = {n: faults_of(g, n) for n in g.group_of(node)
+                 if 'since this node started' in faults_of(g, n)}
+        faults = {n: faults_of(g, n) for n in g.bench_nodes}
+        assert attempt == 1 and never, f'{node} restarted: the loop is not whole: {faults}'
+        print(f'{node} restarted: inputs never arrived {never}; restarting it once more')
+        g.kill(node)
 
 
 def check_kill(g, node):
@@ -111,23 +159,24 @@ def check_kill(g, node):
                 3.0)
     else:  # a sensor: the controller runs on, the valve opens only inside commanded pulses
         lag = int((TIMEOUT_S + CLOSING_S) / TS) + 2  # the plant acts on what reached it
+        if loaded:  # a stall: the plant may hold a command input_timeout_s of its own ticks
+            lag *= 2
+        judged = recorded = 0
         for k in range(k_kill, k_kill + after):
             x = lift(g, k)
-            if x is not None and x > SEATED_M:
-                assert any((command(g, j) or 0.0) > 6.0 for j in range(k - lag, k)), \
-                    f'{node} killed: valve open at sample {k} outside a commanded pulse'
-    g.restart(node)
-    t0 = now_k()
-    wait_open(g, timeout=30.0)  # the loop is whole again: the valve cycles
-    assert now_k() > t0
-    # every node reports a diagnostics window without a lost input after the restart
-    seen = {n: len(g.collector.diag.get(f'{g.namespace}/{n}', [])) for n in g.bench_nodes}
-
-    def whole():
-        return all(any('_lost' not in w.get('faults', '') for w in
-                       g.collector.diag.get(f'{g.namespace}/{n}', [])[seen[n]:])
-                   for n in g.bench_nodes)
-    assert spin_until(g.executor, whole, 15.0), {n: faults_of(g, n) for n in g.bench_nodes}
+            if x is None:
+                continue
+            recorded += 1
+            cmds = [command(g, j) for j in range(k - lag, k)]
+            pulse = any((c or 0.0) > 6.0 for c in cmds)
+            if x > SEATED_M and not pulse and None in cmds:
+                continue  # commands the harness did not record: this sample cannot be judged
+            assert x <= SEATED_M or pulse, \
+                f'{node} killed: valve open at sample {k} outside a commanded pulse'
+            judged += 1
+        assert recorded >= int(0.25 / TS) and judged >= 0.8 * recorded, \
+            f'{node} killed: {judged} of the {recorded} recorded samples judged'
+    rejoin(g, node)
 
 
 @pytest.mark.parametrize('layout, nodes', [
@@ -137,7 +186,9 @@ def check_kill(g, node):
 ])
 def test_a_killed_process_never_leaves_the_valve_open_and_rejoins(layout, nodes):
     sc = Scenario(oil_temp_c=40.0, rpm=600.0, cycles=1, controller='open-loop')
-    params = {'samples': 0}
+    # a plain Ts timer in every process (no spin-wait before a sample): six processes and the
+    # harness on two cores leave each its share, and this test is about kills, not jitter
+    params = {'samples': 0, 'spin_margin_s': 0.0}
     with Graph(sc, 'realtime', layout, namespace=f'/kill_{layout}',
                scheduler_params=params) as g:
         g.release_groups()

@@ -171,6 +171,43 @@ def test_a_stall_of_the_receiver_itself_is_not_a_lost_command(graph):
     assert not plant.deenergised
 
 
+def test_an_input_that_never_arrives_is_a_fault_after_the_grace_and_clears_on_arrival(graph):
+    """
+    A node whose input never arrived (a producer that never started, a wire that never connected).
+
+    Ticked by hand on a fake steady clock: no fault before NEVER_ARRIVED_S of both wall time and
+    the node's own ticks, then ``servo_command_lost`` naming the topic and the grace, and the
+    fault clears with the first command.
+    """
+    import time
+    from ceva_ros.ros.codec import JointCodec
+    from ceva_ros.ros.wires import NEVER_ARRIVED_S
+    ctx, ex, nodes = graph
+    plant = PlantEmulatorNode(context=ctx, parameter_overrides=[
+        Parameter('max_stamp_ahead_s', value=10.0)])
+    nodes.append(plant)
+    plant.group.clock._timer.cancel()
+    fake = [0]
+    k0 = time.time_ns() // TS_NS
+    grace = int(round(NEVER_ARRIVED_S / 1e-3))
+    plant.tick(k0, fake[0])
+    fake[0] += (grace + 10) * TS_NS  # a frozen process: wall time passed, its ticks did not
+    plant.tick(k0 + 1, fake[0])
+    assert 'servo_command_lost' not in plant.faults.active
+    for i in range(2, grace - 5):
+        plant.tick(k0 + i, fake[0] + i * TS_NS)
+    assert 'servo_command_lost' not in plant.faults.active, 'raised before the grace'
+    for i in range(grace - 5, grace + 5):
+        plant.tick(k0 + i, fake[0] + i * TS_NS)
+    text = plant.faults.active.get('servo_command_lost', '')
+    assert 'since this node started' in text and 'servo/command' in text, text
+    codec = JointCodec(('servo_valve',), ('effort',))
+    k = k0 + grace + 5
+    plant.command._on_dds(codec.pack(*divmod((k - 1) * TS_NS, 10 ** 9), (), (), (0.0,)))
+    plant.tick(k, fake[0] + (grace + 5) * TS_NS)
+    assert 'servo_command_lost' not in plant.faults.active
+
+
 def test_a_fault_shorter_than_a_diagnostics_window_is_reported_in_it():
     from ceva_ros.ros.diagnostics import Faults
     f = Faults()

@@ -30,7 +30,8 @@ from ceva_ros.core.ecu import EcuConfig
 from ceva_ros.core.wiring import scenario_parameters, WIRES
 from ceva_ros.harness import report as _report
 from ceva_ros.harness.collect import make_collector, WATCHED
-from ceva_ros.harness.launch import config_dir, fqn, Processes, release, ros_env
+from ceva_ros.harness.launch import (clean_shared_memory, config_dir, fqn, Processes, release,
+                                     ros_env)
 from ceva_ros.nodes.registry import group_name, parse_layout
 from ceva_ros.ros import topics
 
@@ -228,6 +229,7 @@ class Graph:
         return {k for k in self.watch if self.group.produces(k)}
 
     def _start_processes(self, groups, n: int) -> None:
+        clean_shared_memory()  # ports left by processes killed before: see its docstring
         self.processes = Processes(self.domain_id, self.log)
         values = {}
         common = dict(self.params['*'])
@@ -369,6 +371,7 @@ class Graph:
         # keyed the same way starts it at once, running until stopped
         again = self.processes.write_params(
             self.namespace, {n: {'start_at_s': 0.0, 'samples': 0} for n in g}, 'restart.yaml')
+        clean_shared_memory()  # the dead process's zombie ports: see its docstring
         self.processes.start_group(g, self.processes.run_yaml, self.namespace,
                                    self.prefixes.get(group_name(g), ()),
                                    extra=('--params-file', again))

@@ -48,6 +48,28 @@ def ros_env(domain_id: Optional[int] = None) -> Dict[str, str]:
     return env
 
 
+def clean_shared_memory() -> bool:
+    """
+    Remove Fast DDS shared-memory ports and segments that no live process holds.
+
+    A process killed with SIGKILL leaves its shared-memory port behind; a process started
+    later that takes the same port may then never receive from some of the writers already
+    running (Fast DDS 2.14: the restarted node's inputs stay silent for good). ``fastdds shm
+    clean`` (the Fast DDS tool, on ``PATH`` in a ROS 2 install, in the venv's ``bin`` here)
+    removes only what no running process has locked. Returns False when the tool is missing
+    or failed (never raises).
+    """
+    import shutil
+    tool = shutil.which('fastdds') or os.path.join(sys.prefix, 'bin', 'fastdds')
+    if not os.path.exists(tool):
+        return False
+    try:
+        return subprocess.run([tool, 'shm', 'clean'], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, timeout=30).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
 def fqn(namespace: str, node: str) -> str:
     """Fully qualified node name."""
     ns = namespace.rstrip('/')

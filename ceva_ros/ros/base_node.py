@@ -150,6 +150,8 @@ class CevaNode(Node):
         self.tick_errors = 0
         self.tick_steady_ns = 0
         self.k_origin: Optional[int] = None
+        #: steady time of the node's first tick (the start of its never-arrived grace)
+        self.first_tick_steady_ns: Optional[int] = None
         self.injected: Optional[NodeFaults] = None  # built at start(), once the inputs are
         self._started = False
         self._diag_pub = self.create_publisher(
@@ -337,6 +339,7 @@ class CevaNode(Node):
         self._window_ticks += 1
         if self.k_origin is None:
             self.k_origin = k
+            self.first_tick_steady_ns = steady_ns
         lockstep = self.lockstep
         for inp in self.inputs.values():
             inp.take(k)
@@ -348,6 +351,10 @@ class CevaNode(Node):
                     elif inp.received_ns is not None:  # it arrived once: lost now
                         inp.stale_events += 1
                         self.faults.set(inp.fault, inp.lost_text())
+                elif not fresh and not inp.never_flagged and inp.never_arrived(steady_ns):
+                    inp.never_flagged = True  # cleared as any lost input when it arrives
+                    inp.stale_events += 1
+                    self.faults.set(inp.fault, inp.never_text())
                 inp.was_fresh = fresh
         t = (k - self.k_origin) * self.Ts
         injected = self.injected

@@ -78,6 +78,11 @@ def joint_values(decoded, channels: Sequence[str], fld: str = 'position') -> Seq
     return values
 
 
+#: An input without a good message this long after its node's first tick is lost: longer than
+#: DDS discovery takes between processes on one machine (a fraction of a second to seconds).
+NEVER_ARRIVED_S = 5.0
+
+
 class Input:
     """
     One input topic of a node: a buffer by sample index, the value of the tick, refusals.
@@ -109,6 +114,8 @@ class Input:
         self.latency_hist = Histogram()
         self.stale_events = 0
         self.was_fresh = False
+        #: the never-arrived fault was raised once (it clears when a message arrives)
+        self.never_flagged = False
         #: ``(taken at tick - 1, value, sample)`` by tick; injected wire faults (a
         #: :class:`ceva_ros.core.faults.FaultSet`) move, drop or repeat entries
         self.buffer: deque = deque()
@@ -154,6 +161,26 @@ class Input:
         timeout = self.node.input_timeout_ns / 1e9
         text = f'no {self.topic.name} from {self.producer} for {timeout:g} s'
         return f'{text}: {self.safe_state}' if self.safe_state else text
+
+    def never_text(self) -> str:
+        """Return the fault text of an input that never arrived since the node started."""
+        text = (f'no {self.topic.name} from {self.producer} since this node started '
+                f'({NEVER_ARRIVED_S:g} s)')
+        return f'{text}: {self.safe_state}' if self.safe_state else text
+
+    def never_arrived(self, now_steady_ns: int) -> bool:
+        """
+        Real time: True when no good message arrived in the node's first ``NEVER_ARRIVED_S``.
+
+        Both the wall time since the node's first tick and its own ticks must span it (as in
+        :meth:`fresh`): a producer that never started, or a wire that never connected.
+        """
+        node = self.node
+        first = node.first_tick_steady_ns
+        if self.received_ns is not None or first is None:
+            return False
+        grace = int(NEVER_ARRIVED_S * 1e9)
+        return now_steady_ns - first > grace and node.ticks * node.timebase.ts_ns > grace
 
     def refuse(self, reason: str) -> None:
         """Count one refused message."""
