@@ -24,6 +24,7 @@ from ceva_ros.harness import Graph
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import JointCodec
 from ceva_ros.ros.timesource import spin_until
+from ceva_ros.ros.wires import NEVER_ARRIVED_S
 import pytest
 
 TS = 1e-3
@@ -93,34 +94,38 @@ def skipped(g):
                for w in g.collector.diag.values() if w)
 
 
-def rejoin(g, node):
+def rejoin(g, node, attempts=3):
     """
     Start ``node``'s group again; wait until the loop is whole (the valve cycles, no input lost).
 
-    Fast DDS 2.14's shared memory sometimes never delivers some running writers' data to a
-    process restarted after a SIGKILL (see docs/faults.md); the restarted node then reports
-    those inputs as never arrived. Only then is the group restarted once more.
+    Whole: the valve opens again, and every node reports a diagnostics window without a lost
+    input once ``NEVER_ARRIVED_S`` have passed since the restart (an input that never arrived
+    is lost only then). Fast DDS 2.14's shared memory sometimes never delivers a running
+    writer's data to a process restarted after SIGKILL, or the restarted writer's data to a
+    running reader (see docs/faults.md): the nodes then report those inputs lost, and the group
+    is killed and started once more, up to ``attempts`` starts in all.
     """
-    for attempt in (1, 2):
+    for attempt in range(1, attempts + 1):
         g.restart(node)
-        seen = {n: len(g.collector.diag.get(f'{g.namespace}/{n}', [])) for n in g.bench_nodes}
-
-        def whole():
-            return all(any('_lost' not in w.get('faults', '') for w in
-                           g.collector.diag.get(f'{g.namespace}/{n}', [])[seen[n]:])
-                       for n in g.bench_nodes)
+        t0 = time.monotonic()
         try:
             wait_open(g, timeout=20.0, what=f'{node} restarted')
+            spin_until(g.executor, lambda: time.monotonic() > t0 + NEVER_ARRIVED_S + 0.5,
+                       NEVER_ARRIVED_S + 1.0)
+            seen = {n: len(g.collector.diag.get(f'{g.namespace}/{n}', []))
+                    for n in g.bench_nodes}
+
+            def whole():
+                return all(any('_lost' not in w.get('faults', '') for w in
+                               g.collector.diag.get(f'{g.namespace}/{n}', [])[seen[n]:])
+                           for n in g.bench_nodes)
             if spin_until(g.executor, whole, 15.0):
                 return
-        except AssertionError:
-            if attempt == 2:
-                raise
-        never = {n: faults_of(g, n) for n in g.group_of(node)
-                 if 'since this node started' in faults_of(g, n)}
-        faults = {n: faults_of(g, n) for n in g.bench_nodes}
-        assert attempt == 1 and never, f'{node} restarted: the loop is not whole: {faults}'
-        print(f'{node} restarted: inputs never arrived {never}; restarting it once more')
+            reason = f'the loop is not whole: { {n: faults_of(g, n) for n in g.bench_nodes} }'
+        except AssertionError as exc:
+            reason = str(exc)
+        assert attempt < attempts, f'{node} restarted {attempts} times: {reason}'
+        print(f'{node} restarted: {reason}; killed and started once more')
         g.kill(node)
 
 
@@ -154,9 +159,12 @@ def check_kill(g, node):
         lifts = [lift(g, k) for k in ticks[budget:]]
         assert max(lifts) < SEATED_M, f'{node} killed: the valve did not stay seated'
         if node == 'ecu_timing_generator':
-            assert 'ecu_schedule_lost' in faults_of(g, 'timing_controller') or spin_until(
-                g.executor, lambda: 'ecu_schedule_lost' in faults_of(g, 'timing_controller'),
-                3.0)
+            def schedule_lost():
+                return 'ecu_schedule_lost' in faults_of(g, 'timing_controller')
+            if not (schedule_lost() or spin_until(g.executor, schedule_lost, 3.0)):
+                w = g.collector.diag.get(f'{g.namespace}/timing_controller') or [None]
+                raise AssertionError('ECU killed: the timing controller raised no '
+                                     f'ecu_schedule_lost; its last window {w[-1]}')
     else:  # a sensor: the controller runs on, the valve opens only inside commanded pulses
         lag = int((TIMEOUT_S + CLOSING_S) / TS) + 2  # the plant acts on what reached it
         if loaded:  # a stall: the plant may hold a command input_timeout_s of its own ticks
