@@ -214,11 +214,13 @@ class Bench:
             pout = emu(t, ts, cmd_v)
             landing = pout.landing_velocity_mps
             if rel:  # event times relative to the integrated interval's start (k - 1) Ts
-                top = (k - 1) * ts + pout.full_lift_dt_s
-                seat = (k - 1) * ts + pout.seat_dt_s
+                top, seat = pout.full_lift_dt_s, pout.seat_dt_s
             else:
                 top, seat = pout.full_lift_time_s, pout.seat_time_s
             if (top == top or seat == seat or landing == landing) and k > 0:  # x == x: not nan
+                if rel:
+                    top += (k - 1) * ts
+                    seat += (k - 1) * ts
                 if not isnan(top):
                     events.append({'kind': 'full_lift_time_s', 'time': top, 'k': k,
                                    'landing': landing})
