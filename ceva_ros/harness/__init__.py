@@ -229,7 +229,7 @@ class Graph:
         return {k for k in self.watch if self.group.produces(k)}
 
     def _start_processes(self, groups, n: int) -> None:
-        clean_shared_memory()  # ports left by processes killed before: see its docstring
+        clean_shared_memory()  # ports and segments left by processes killed before
         self.processes = Processes(self.domain_id, self.log)
         values = {}
         common = dict(self.params['*'])
@@ -371,7 +371,7 @@ class Graph:
         # keyed the same way starts it at once, running until stopped
         again = self.processes.write_params(
             self.namespace, {n: {'start_at_s': 0.0, 'samples': 0} for n in g}, 'restart.yaml')
-        clean_shared_memory()  # the dead process's zombie ports: see its docstring
+        clean_shared_memory()  # the dead process's ports and segments
         self.processes.start_group(g, self.processes.run_yaml, self.namespace,
                                    self.prefixes.get(group_name(g), ()),
                                    extra=('--params-file', again))

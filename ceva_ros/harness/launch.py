@@ -52,12 +52,12 @@ def clean_shared_memory() -> bool:
     """
     Remove Fast DDS shared-memory ports and segments that no live process holds.
 
-    A process killed with SIGKILL leaves its shared-memory port behind; a process started
-    later that takes the same port may then never receive from some of the writers already
-    running (Fast DDS 2.14: the restarted node's inputs stay silent for good). ``fastdds shm
-    clean`` (the Fast DDS tool, on ``PATH`` in a ROS 2 install, in the venv's ``bin`` here)
-    removes only what no running process has locked. Returns False when the tool is missing
-    or failed (never raises).
+    A process killed with SIGKILL leaves its shared-memory ports and segments behind, and
+    they pile up in ``/dev/shm`` run after run. ``fastdds shm clean`` (the Fast DDS tool, on
+    ``PATH`` in a ROS 2 install, in the venv's ``bin`` here) removes only what no running
+    process has locked. (It does not prevent every case of a restarted process that some wires
+    never reach: docs/faults.md.) Returns False when the tool is missing or failed (never
+    raises).
     """
     import shutil
     tool = shutil.which('fastdds') or os.path.join(sys.prefix, 'bin', 'fastdds')
