@@ -248,3 +248,7 @@ def test_sensor_monitor_does_not_judge_a_stroke_its_host_skipped_samples_of():
     # the same, with 30 ticks of that command not run (a frozen real-time process): silent
     history = _run_seated_cycle(skip=range(5 * CYCLE + 15, 5 * CYCLE + 45))
     assert not any(history)
+    # the freeze covers the command's rising edge: the stroke the host sees start late (six
+    # ticks before the falling edge) is not judged either
+    history = _run_seated_cycle(skip=range(5 * CYCLE + 5, 5 * CYCLE + 50))
+    assert not any(history)

@@ -348,6 +348,8 @@ class SensorMonitor:
         self._k = 0
         self.edges = 0
         self.cmd: Optional[bool] = None
+        #: the newest sample without the host's command (a sample the host did not run)
+        self._cmd_missing: Optional[int] = None
         self.stroke: Optional[Dict[str, Any]] = None
         self._x = deque([None, None, None], maxlen=3)  # x at j-2, j-1, j (None = unknown)
         self._prev = {'open': None, 'close': None}
@@ -435,11 +437,15 @@ class SensorMonitor:
         if cmd is not None:
             if self.cmd is not None and cmd != self.cmd:
                 self._edge(j, cmd)
+                if self._cmd_missing == j - 1:  # the edge itself fell in the host's gap
+                    self.stroke['gap'] = True
             self.cmd = cmd
-        elif self.stroke is not None:
+        else:
             # the host's own command missing: it did not run this sample (a skipped sample
             # of a real-time clock), so neither did the plant; the stroke is not judged
-            self.stroke['gap'] = True
+            self._cmd_missing = j
+            if self.stroke is not None:
+                self.stroke['gap'] = True
         x_prev = self._x[-1]
         self._x.append(x if (x is not None and x == x) else None)
         finite = x is not None and x == x
