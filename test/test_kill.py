@@ -79,13 +79,18 @@ def wait_open(g, timeout=10.0, what='the run'):
             f'{max(lifts, default=None)}; {len(cmds)} commands, max {max(cmds, default=None)}); '
             f'faults { {n: faults_of(g, n) for n in g.bench_nodes} }; '
             f'dead {g.processes.dead()}; last timing_controller window '
-            f'{(g.collector.diag.get(g.namespace + "/timing_controller") or [None])[-1]}')
+            f'{last_window(g, "timing_controller")}')
     return found[0]
 
 
-def faults_of(g, node):
+def last_window(g, node):
+    """Return the newest diagnostics window of ``node`` (its key/values), or None."""
     w = g.collector.diag.get(f'{g.namespace}/{node}')
-    return w[-1].get('faults', '') if w else ''
+    return w[-1] if w else None
+
+
+def faults_of(g, node):
+    return (last_window(g, node) or {}).get('faults', '')
 
 
 def skipped(g):
@@ -162,9 +167,9 @@ def check_kill(g, node):
             def schedule_lost():
                 return 'ecu_schedule_lost' in faults_of(g, 'timing_controller')
             if not (schedule_lost() or spin_until(g.executor, schedule_lost, 3.0)):
-                w = g.collector.diag.get(f'{g.namespace}/timing_controller') or [None]
                 raise AssertionError('ECU killed: the timing controller raised no '
-                                     f'ecu_schedule_lost; its last window {w[-1]}')
+                                     'ecu_schedule_lost; its last window '
+                                     f'{last_window(g, "timing_controller")}')
     else:  # a sensor: the controller runs on, the valve opens only inside commanded pulses
         lag = int((TIMEOUT_S + CLOSING_S) / TS) + 2  # the plant acts on what reached it
         if loaded:  # a stall: the plant may hold a command input_timeout_s of its own ticks

@@ -64,11 +64,14 @@ class Bench(Node):
         if self.volts is not None:
             self.command(self.volts)
 
-    def plant_status(self, fqn='/plant_emulator'):
-        for arr in reversed(self.diag):
+    def plant_status(self, fqn='/plant_emulator', first_with=None):
+        """Return the newest status of ``fqn`` (the oldest with the key/value ``first_with``)."""
+        for arr in (self.diag if first_with else reversed(self.diag)):
             for st in arr.status:
-                if st.name == fqn:
-                    return st, {kv.key: kv.value for kv in st.values}
+                values = {kv.key: kv.value for kv in st.values}
+                if st.name == fqn and (not first_with or
+                                       values.get(first_with[0]) == first_with[1]):
+                    return st, values
         return None, {}
 
 
@@ -100,7 +103,8 @@ def test_bad_messages_refused_counted_and_reported(graph):
     ticks = plant.ticks
     # the diagnostics window in which the refusals happened is at WARN, and says so
     assert spin_until(ex, lambda: bench.plant_status()[1].get('inputs_refused') == '6', 10.0)
-    st, values = bench.plant_status()
+    # the first window with all six (a loaded machine may have delivered a later one too)
+    st, values = bench.plant_status(first_with=('inputs_refused', '6'))
     assert st.level == DiagnosticStatus.WARN and '6 input(s) refused' in st.message
     assert values['refused servo/command: wrong length'] == '1'
     # a later window without new refusals is OK again (the counts stay)

@@ -99,7 +99,6 @@ class PlantEmulator:
         self.ramp_to_c = float(v.get('oil_ramp_to_c', 40.0)) if ramp_s > 0.0 else None
         self.plant = CevaPlant(self.params, oil_temp_c=self.oil_temp_c0,
                                model=v.get('model', 'nonlinear'))
-        self._temp_set = self.plant.oil_temp_c
         laser = {n[len(LASER_PREFIX):]: x for n, x in v.items() if n.startswith(LASER_PREFIX)}
         self.laser = LaserSensor(LaserConfig.from_dict(laser))
         self._ideal_laser = self.laser._ideal
@@ -125,7 +124,6 @@ class PlantEmulator:
         self.oil_temp_c0 = float(oil_temp_c)
         if self.ramp_to_c is None:
             self.plant.oil_temp_c = self.oil_temp_c0
-            self._temp_set = self.plant.oil_temp_c
 
     def temperature(self, t: float) -> float:
         """Oil temperature at time ``t`` of the emulator's schedule."""
@@ -144,9 +142,8 @@ class PlantEmulator:
             command_v = 0.0
         temp = self.oil_temp_c0 if self.ramp_to_c is None else self.temperature(time)
         plant = self.plant
-        if temp != self._temp_set:  # the plant's oil_temp_c, without its property call
+        if temp != plant.oil_temp_c:
             plant.oil_temp_c = temp
-            self._temp_set = plant.oil_temp_c
         nan = math.nan
         if not self.started:
             self.started = True

@@ -351,10 +351,10 @@ class CevaNode(Node):
                     elif inp.received_ns is not None:  # it arrived once: lost now
                         inp.stale_events += 1
                         self.faults.set(inp.fault, inp.lost_text())
-                elif not fresh and not inp.never_flagged and inp.never_arrived(steady_ns):
-                    inp.never_flagged = True  # cleared as any lost input when it arrives
+                elif not fresh and inp.fault not in self.faults.active and \
+                        inp.never_arrived(steady_ns):  # cleared as above when it arrives
                     inp.stale_events += 1
-                    self.faults.set(inp.fault, inp.never_text())
+                    self.faults.set(inp.fault, inp.lost_text(never=True))
                 inp.was_fresh = fresh
         t = (k - self.k_origin) * self.Ts
         injected = self.injected

@@ -114,8 +114,6 @@ class Input:
         self.latency_hist = Histogram()
         self.stale_events = 0
         self.was_fresh = False
-        #: the never-arrived fault was raised once (it clears when a message arrives)
-        self.never_flagged = False
         #: ``(taken at tick - 1, value, sample)`` by tick; injected wire faults (a
         #: :class:`ceva_ros.core.faults.FaultSet`) move, drop or repeat entries
         self.buffer: deque = deque()
@@ -156,16 +154,18 @@ class Input:
         """Return the block that publishes this input (topic map)."""
         return self.topic.publisher
 
-    def lost_text(self) -> str:
-        """Return the fault text while this input is lost: how long, from whom, safe state."""
-        timeout = self.node.input_timeout_ns / 1e9
-        text = f'no {self.topic.name} from {self.producer} for {timeout:g} s'
-        return f'{text}: {self.safe_state}' if self.safe_state else text
+    def lost_text(self, never: bool = False) -> str:
+        """
+        Return the fault text while this input is lost: how long, from whom, safe state.
 
-    def never_text(self) -> str:
-        """Return the fault text of an input that never arrived since the node started."""
-        text = (f'no {self.topic.name} from {self.producer} since this node started '
-                f'({NEVER_ARRIVED_S:g} s)')
+        ``never``: it never arrived since the node started (:meth:`never_arrived`).
+        """
+        if never:
+            text = (f'no {self.topic.name} from {self.producer} since this node started '
+                    f'({NEVER_ARRIVED_S:g} s)')
+        else:
+            timeout = self.node.input_timeout_ns / 1e9
+            text = f'no {self.topic.name} from {self.producer} for {timeout:g} s'
         return f'{text}: {self.safe_state}' if self.safe_state else text
 
     def never_arrived(self, now_steady_ns: int) -> bool:
