@@ -4,10 +4,11 @@ Offline bench benchmark: the Figure 11 loop against its plant alone, and the exp
 1. The whole loop (``ceva_ros.core.bench.Bench``: plant emulator with the nonlinear plant and
    its laser, two detectors, identifier, ECU, controller) at Ts = 1 ms, and side by side in the
    same run the plant alone (a fresh ``CevaPlant`` stepping the same command sequence at the
-   same times): wall time of each, their ratio (goal: the loop costs at most 25 % on top of the
-   plant, ratio <= 1.25) and the loop's speed against real time. The runs alternate
-   (plant, loop, plant, loop, ...) so that a slow phase of a shared machine hits both; the ratio
-   is the median of the per-pair ratios.
+   same times, through ``CevaPlant.advance``, its cheapest step): wall time of each, their
+   ratio (goal: the loop costs at most 25 % on top of the plant, ratio <= 1.25) and the
+   loop's speed against real time. Within each run the two alternate every ``--chunk``
+   samples (loop, plant, loop, plant, ...) so that a slow phase of a shared machine, tens of
+   milliseconds long, hits both alike; the ratio is the median of the runs' ratios.
 2. ``--blocks``: what each block costs inside the loop: the loop again with that block replaced
    by a replay of its recorded outputs, paired with a whole-loop run; the difference is the
    block's cost (``every block``: all six replayed, the difference is all but the loop's own
@@ -22,6 +23,7 @@ Offline bench benchmark: the Figure 11 loop against its plant alone, and the exp
 """
 
 import argparse
+import gc
 import json
 import os
 import statistics
@@ -63,13 +65,44 @@ def _time_loop(args, replace=None, rows=None):
     return time.perf_counter() - t0, bench
 
 
-def _time_plant(bench_params, temp, model, steps, ts):
-    plant = CevaPlant(bench_params, oil_temp_c=temp, model=model)
-    update = plant.update
-    t0 = time.perf_counter()
-    for t, cmd in steps:
-        update(t, ts, cmd)
-    return time.perf_counter() - t0
+def _time_interleaved(args, params, steps, ts, samples):
+    """
+    Time one whole loop and one plant alone, interleaved ``--chunk`` samples at a time.
+
+    Chunk by chunk (loop, then the plant alone over the same samples), so that a slow phase of
+    a shared machine, which lasts tens of milliseconds, hits both alike. Returns the two
+    total wall times.
+    """
+    bench = Bench(_scenario(args, args.cycles))
+    plant = CevaPlant(params, oil_temp_c=args.temp, model=args.model)
+    # the cheapest way to step the plant: advance() (no output record) for the nonlinear model
+    step = plant.update if args.model == 'linear' else plant.advance
+    clock = time.perf_counter
+    plant_s = loop_s = 0.0
+    gc.collect()
+    # the loop pauses the garbage collector while it runs (Bench._advance): paused here for
+    # both sides, so that no collection the loop's rows call for falls into the plant's turn;
+    # the collections after the run that scan what the run created (the young and the middle
+    # generation: they hold the rows then, not the rest of the process) go to the loop
+    gc.disable()
+    try:
+        for a in range(0, samples, args.chunk):
+            b = min(a + args.chunk, samples)
+            t0 = clock()
+            bench._advance(b - a)  # what Bench.run does
+            t1 = clock()
+            for t, cmd in steps[max(a, 1) - 1:b - 1]:
+                step(t, ts, cmd)
+            t2 = clock()
+            loop_s += t1 - t0
+            plant_s += t2 - t1
+        t0 = clock()
+        gc.collect(0)
+        gc.collect(1)
+        loop_s += clock() - t0
+    finally:
+        gc.enable()
+    return plant_s, loop_s
 
 
 def loop_vs_plant(args):
@@ -85,14 +118,16 @@ def loop_vs_plant(args):
     samples = len(rows)
     plant_s, loop_s = [], []
     for _ in range(args.repeat):
-        plant_s.append(_time_plant(params, args.temp, args.model, steps, ts))
-        loop_s.append(_time_loop(args)[0])
+        pl, lo = _time_interleaved(args, params, steps, ts, samples)
+        plant_s.append(pl)
+        loop_s.append(lo)
     ratios = [lo / pl for lo, pl in zip(loop_s, plant_s)]
     ratio = statistics.median(ratios)
     real_s = samples * ts
     print(f'offline bench: {args.model} plant, {args.controller}, {args.temp:g} degC, '
           f'{args.rpm:g} rpm, Ts = {ts * 1e3:g} ms, {args.cycles} cycles ({samples} samples = '
-          f'{real_s:.2f} s real time) x {args.repeat} alternating runs; warm-up '
+          f'{real_s:.2f} s real time) x {args.repeat} runs, loop and plant alone alternating '
+          f'every {args.chunk} samples; warm-up '
           f'{warmup_s:.2f} s')
     print()
     print(f'{"":<28}{"plant alone":>14}{"whole loop":>14}')
@@ -166,6 +201,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     p.add_argument('--cycles', type=int, default=50, help='engine cycles per timed run')
     p.add_argument('--repeat', type=int, default=7, help='alternating plant / loop runs')
+    p.add_argument('--chunk', type=int, default=200,
+                   help='samples per turn when the loop and the plant alone alternate')
     p.add_argument('--temp', type=float, default=-3.0, help='oil temperature degC')
     p.add_argument('--rpm', type=float, default=1000.0)
     p.add_argument('--controller', default='paper-sensorless')

@@ -6,6 +6,7 @@ the bench's own open-loop run at the same temperature (the "at least half" targe
 """
 
 import functools
+import gc
 import json
 import math
 
@@ -126,7 +127,14 @@ def _dump(bench):
 def test_two_runs_of_one_scenario_are_identical():
     sc = Scenario(oil_temp_c=-3.0, ramp_to_c=40.0, ramp_s=0.5, cycles=6,
                   controller='paper-sensorless')
-    a, b = Bench(sc).run(), Bench(sc).run()
+    a = Bench(sc).run()
+    assert gc.isenabled()  # the loop pauses the garbage collector and gives it back
+    gc.disable()
+    try:
+        b = Bench(sc).run()
+        assert not gc.isenabled()  # ... as it was
+    finally:
+        gc.enable()
     assert _dump(a) == _dump(b)
     rows = a.cycles()
     assert rows[0]['oil_temp_c'] < rows[-1]['oil_temp_c'] == pytest.approx(40.0)

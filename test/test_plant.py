@@ -9,6 +9,7 @@ Plant core against independent references (issue: calibrated CEVA plant core).
 import math
 
 from ceva_ros.core import hydraulics as hy
+from ceva_ros.core.emulator import PlantEmulator
 from ceva_ros.core.oil import OilModel
 from ceva_ros.core.plant import CevaPlant, PlantParams
 import numpy as np
@@ -190,6 +191,30 @@ def test_same_inputs_same_outputs_and_state_copy():
     plant.state = snap
     tail2 = [plant.update((10 + i) * TS, TS, c) for i, c in enumerate(cmds[10:])]
     assert repr(tail1) == repr(tail2)
+
+
+@pytest.mark.parametrize('temp_c', [-3.0, 40.0])
+def test_emulator_output_equals_the_plant_output_record(temp_c):
+    """The emulator (through ``CevaPlant.advance``) gives what ``update``'s record says."""
+    emu = PlantEmulator({'oil_temp_c': temp_c})
+    plant = CevaPlant(emu.params, oil_temp_c=temp_c)
+    cmds = [12.0 if 5 <= i < 30 else 0.0 for i in range(80)]
+    emu.update(0.0, TS, None)  # the rest state, nothing integrated
+    events = 0
+    for i, c in enumerate(cmds):
+        out = emu.update((i + 1) * TS, TS, c)
+        ref = plant.update((i + 1) * TS - TS, TS, c)  # the interval the emulator integrates
+        got = (out.lift_m, out.velocity_mps, out.p1_pa, out.p2_pa, out.seated, out.full_open,
+               out.full_lift_time_s, out.seat_time_s, out.landing_velocity_mps)
+        want = (ref.lift_m, ref.velocity_mps, ref.p1_pa, ref.p2_pa, ref.seated, ref.full_open,
+                ref.full_lift_time_s, ref.seat_time_s, ref.landing_velocity_mps)
+        assert repr(got) == repr(want), i  # exact floats, nan equals nan
+        assert out.net_hydraulic_force_n == pytest.approx(ref.net_hydraulic_force_n, rel=1e-12)
+        assert out.laser_m == out.lift_m and not out.command_lost
+        events += (not math.isnan(ref.full_lift_time_s)) + (not math.isnan(ref.seat_time_s))
+    assert events >= 2  # the stroke reached full lift and the seat
+    with pytest.raises(ValueError, match='nonlinear'):
+        CevaPlant(model='linear').advance(0.0, TS, 0.0)
 
 
 def test_non_finite_command_de_energises():

@@ -31,11 +31,12 @@ while they raise nothing). :meth:`Bench.monitor_events` lists every raise and cl
 import bisect
 from dataclasses import asdict, dataclass, field, replace
 import functools
+import gc
 import math
 from typing import Any, Dict, List, Optional
 
 from ceva_ros.core.controller import ControllerOutput, MODES
-from ceva_ros.core.emulator import EmulatorOutput, oil_temperature
+from ceva_ros.core.emulator import oil_temperature
 from ceva_ros.core.faults import CONSUMED_WIRES, Fault, fault_sets
 from ceva_ros.core.identifier import IdentifierOutput
 from ceva_ros.core.monitors import (
@@ -183,14 +184,27 @@ class Bench:
         Each sample appends one row ``(k, plant emulator, open detector, close detector,
         identifier, ECU, controller outputs)`` (immutable outputs, so a row is cheap); the trace
         records and the columns are built from the rows when asked for.
+
+        Python's cyclic garbage collector is paused meanwhile (and restored after): the rows
+        are tuples of NamedTuples, which it tracks and would scan again and again as they pile
+        up (about 3 % of the plant's time), and the loop creates no reference cycles.
         """
-        if self.faults is not None:
-            return self._advance_faulted(n)
+        paused = gc.isenabled()
+        gc.disable()
+        try:
+            if self.faults is not None:
+                return self._advance_faulted(n)
+            return self._advance_plain(n)
+        finally:
+            if paused:
+                gc.enable()
+
+    def _advance_plain(self, n: int) -> None:
+        """Run ``n`` samples of the loop without faults (see :meth:`_advance`)."""
         if not hasattr(self, '_rows'):
             self._rows = []
         rows = self._rows
         append = rows.append
-        events = self.events
         ts = self.Ts
         rpm = float(self.scenario.rpm)
         emu = self.emulator.update
@@ -199,8 +213,7 @@ class Bench:
         ident_up = self.identifier.update
         ecu_up = self.ecu.update
         ctl_up = self.controller.update
-        isnan = math.isnan
-        rel = 'full_lift_dt_s' in EmulatorOutput._fields
+        plant_events = self._plant_events
         half = 0.5 * 12.0  # is_command_on: above half scale of the 12 V command
         p = self.prev
         cmd_v, lift_prev, laser_prev = p['command_v'], p['lift'], p['laser']
@@ -212,23 +225,10 @@ class Bench:
             cmd_on = cmd_v > half
             # plant emulator (+ its laser sensor): integrate [t - Ts, t] with the command of k-1
             pout = emu(t, ts, cmd_v)
-            landing = pout.landing_velocity_mps
-            if rel:  # event times relative to the integrated interval's start (k - 1) Ts
-                top, seat = pout.full_lift_dt_s, pout.seat_dt_s
-            else:
-                top, seat = pout.full_lift_time_s, pout.seat_time_s
-            if (top == top or seat == seat or landing == landing) and k > 0:  # x == x: not nan
-                if rel:
-                    top += (k - 1) * ts
-                    seat += (k - 1) * ts
-                if not isnan(top):
-                    events.append({'kind': 'full_lift_time_s', 'time': top, 'k': k,
-                                   'landing': landing})
-                if not isnan(seat):
-                    events.append({'kind': 'seat_time_s', 'time': seat, 'k': k,
-                                   'landing': landing})
-                elif not isnan(landing):
-                    events.append({'kind': 'impact', 'time': t, 'k': k, 'landing': landing})
+            if pout.full_lift_time_s == pout.full_lift_time_s or \
+                    pout.seat_time_s == pout.seat_time_s or \
+                    pout.landing_velocity_mps == pout.landing_velocity_mps:  # x == x: not nan
+                plant_events(k, t, pout)
             # detectors: contacts on the real valve, the command of k-1
             d_open = det_open(t, ts, lift_prev, cmd_on)
             d_close = det_close(t, ts, lift_prev, cmd_on)
@@ -337,7 +337,6 @@ class Bench:
         half = 0.5 * 12.0
         wires = self._wires
         fsets = self.fault_sets
-        rel = 'full_lift_dt_s' in EmulatorOutput._fields
         for k in range(self.k, self.k + n):
             t = k * ts
             down = {b for b, fs in fsets.items() if fs and fs.crashed(t, ts)}
@@ -374,7 +373,7 @@ class Bench:
             laser = pout.laser_m
             if fs:
                 laser = fs.laser(t, ts, laser)
-            self._plant_events(k, t, pout, rel)
+            self._plant_events(k, t, pout)
             # detectors: contacts on the real valve (faulty switches), the command
             lift = self._value(lift_w, k)
             cmd_v = self._value(cmd_w, k)
@@ -487,16 +486,11 @@ class Bench:
                 on = command_v > 6.0
                 rows[k] = row[:6] + (ctl._replace(command_v=command_v, command_on=on),)
 
-    def _plant_events(self, k: int, t: float, pout, rel: bool) -> None:
-        """Record the valve's events of this sample (as the plain loop records them)."""
-        ts = self.Ts
+    def _plant_events(self, k: int, t: float, pout) -> None:
+        """Record the valve's events of this sample (full lift, seat, seat impact)."""
         landing = pout.landing_velocity_mps
-        if rel:
-            top = (k - 1) * ts + pout.full_lift_dt_s
-            seat = (k - 1) * ts + pout.seat_dt_s
-        else:
-            top, seat = pout.full_lift_time_s, pout.seat_time_s
-        if (top == top or seat == seat or landing == landing) and k > 0:
+        top, seat = pout.full_lift_time_s, pout.seat_time_s
+        if top == top or seat == seat or landing == landing:  # x == x: not nan
             events = self.events
             if not math.isnan(top):
                 events.append({'kind': 'full_lift_time_s', 'time': top, 'k': k,

@@ -607,7 +607,7 @@ class TimingController:
                 1e-9 * cfg.sample_time_s:
             raise ValueError(
                 f'parameter period={period!r} must equal sample_time_s={cfg.sample_time_s!r}')
-        k = int(round(time / period))
+        k = round(time / period)
         st = self.state
         dirty = False
         bad = None

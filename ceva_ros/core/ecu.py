@@ -308,7 +308,7 @@ class EcuTimingGenerator:
             if not (math.isfinite(rpm) and rpm > 0.0):
                 raise ValueError(f'parameter rpm={rpm!r} out of range: allowed (0, inf) rpm')
             self._rpm_ok = rpm
-        k = int(round(time / period))
+        k = round(time / period)
         p = k + cfg.lead_samples
         st = self.state
         if not st.started:

@@ -102,6 +102,9 @@ class PlantEmulator:
         laser = {n[len(LASER_PREFIX):]: x for n, x in v.items() if n.startswith(LASER_PREFIX)}
         self.laser = LaserSensor(LaserConfig.from_dict(laser))
         self._ideal_laser = self.laser._ideal
+        self._linear = self.plant.model == 'linear'
+        self._max_lift_m = self.params.max_lift_m
+        self._a1, self._a2 = self.params.area_1_m2, self.params.area_2_m2
         self.started = False
         self.command_lost = False
         self.last_landing_mps = 0.0
@@ -140,10 +143,13 @@ class PlantEmulator:
         self.command_lost = lost
         if lost:
             command_v = 0.0
-        temp = self.oil_temp_c0 if self.ramp_to_c is None else self.temperature(time)
         plant = self.plant
-        if temp != plant.oil_temp_c:
-            plant.oil_temp_c = temp
+        if self.ramp_to_c is None:
+            temp = self.oil_temp_c0  # the plant's already (set_oil_temp)
+        else:
+            temp = self.temperature(time)
+            if temp != plant.oil_temp_c:
+                plant.oil_temp_c = temp
         nan = math.nan
         if not self.started:
             self.started = True
@@ -154,14 +160,26 @@ class PlantEmulator:
                 x, v, p1, p2, True, False, p1 * pr.area_1_m2 - p2 * pr.area_2_m2, temp,
                 nan, nan, nan, self.last_landing_mps, self.laser.update(time, period, x),
                 self.command_lost)
-        out = plant.update(time - period, period, command_v)
-        landing = out.landing_velocity_mps
+        if self._linear:
+            out = plant.update(time - period, period, command_v)
+            x, v, p1, p2 = out.lift_m, out.velocity_mps, out.p1_pa, out.p2_pa
+            seated, full_open = out.seated, out.full_open
+            top, seat, landing = out.full_lift_time_s, out.seat_time_s, out.landing_velocity_mps
+        else:  # the state and events as lists, without the plant's own output record
+            y, mode, ev = plant.advance(time - period, period, command_v)
+            x, v, p1, p2, _ = y
+            if mode:  # at rest on a stop: MODE_SEAT 1 (x = 0) or MODE_TOP 2 (x = max lift)
+                v = 0.0
+                seated = mode == 1
+                full_open = not seated
+            else:
+                seated = x <= 0.0
+                full_open = x >= self._max_lift_m
+            seat, landing, top = ev[0], ev[1], ev[2]
         if landing == landing:  # not nan: an impact in this sample
             self.last_landing_mps = abs(landing)
-        x = out.lift_m
         # an ideal laser (Table 1's default) reads the lift itself
         laser = x if self._ideal_laser else self.laser.update(time, period, x)
         return _new(EmulatorOutput, (
-            x, out.velocity_mps, out.p1_pa, out.p2_pa, out.seated, out.full_open,
-            out.net_hydraulic_force_n, temp, out.full_lift_time_s, out.seat_time_s, landing,
-            self.last_landing_mps, laser, lost))
+            x, v, p1, p2, seated, full_open, p1 * self._a1 - p2 * self._a2, temp, top, seat,
+            landing, self.last_landing_mps, laser, lost))

@@ -221,7 +221,7 @@ class Fault:
 
     def active_at(self, time: float, period: float) -> bool:
         """Return True when the fault is active at core time ``time``."""
-        k = int(round(time / period))
+        k = round(time / period)
         end = self.end_sample(period)
         return k >= self.start_sample(period) and (end is None or k < end)
 
@@ -622,7 +622,7 @@ class FaultSet:
     # -- laser -----------------------------------------------------------------------------
     def laser(self, time: float, period: float, lift_m: float) -> float:
         """Apply the active laser faults to a measured lift ``x_m`` (m); NaN = sample lost."""
-        k = int(round(time / period))
+        k = round(time / period)
         value = lift_m
         for i in self._active_of('laser', k):
             f = self.faults[i]
@@ -653,7 +653,7 @@ class FaultSet:
     # -- detectors -------------------------------------------------------------------------
     def contact(self, time: float, period: float, raw: bool) -> bool:
         """Apply the active detector faults to the raw contact condition of this sample."""
-        k = int(round(time / period))
+        k = round(time / period)
         value = bool(raw)
         for i in self._by_model.get('detector', ()):
             f = self.faults[i]
@@ -698,7 +698,7 @@ class FaultSet:
     # -- servo valve and hydraulics ------------------------------------------------------------
     def command(self, time: float, period: float, command_v: float) -> float:
         """Apply the active servo delay and gain faults to the command voltage (V)."""
-        k = int(round(time / period))
+        k = round(time / period)
         value = command_v
         for i in self._by_model.get('servo', ()):
             f = self.faults[i]
@@ -725,7 +725,7 @@ class FaultSet:
         start (a step when 0); leakage ``C`` scaled; the oil temperature offset; the spool
         stuck (servo_stuck). Several drops multiply, offsets add.
         """
-        k = int(round(time / period))
+        k = round(time / period)
         supply, leak, offset, stuck = 1.0, 1.0, 0.0, False
         for i in self._by_model.get('hydraulics', []) + self._by_model.get('servo', []):
             if not self._on(i, k):
@@ -779,7 +779,7 @@ class FaultSet:
 
     def crashed(self, time: float, period: float) -> bool:
         """Return True while a crash of the block is active."""
-        k = int(round(time / period))
+        k = round(time / period)
         for i in self._by_model.get('crash', ()):
             if self._on(i, k):
                 self._effect(i, k)

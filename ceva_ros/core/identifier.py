@@ -314,7 +314,7 @@ class DampingIdentifier:
             self._band_lo, self._band_hi = c.snubber_zone, c.x_max - c.stop_margin
             self._gain = (c.alpha, c.sensitivity_floor ** 2, c.max_step, c.b_min, c.b_max)
         st = self._st
-        k = int(round(time / period))
+        k = round(time / period)
         command_on = bool(command_on)
         lift_m = float(lift_m)
         edge = False

@@ -455,6 +455,28 @@ class CevaPlant:
         A non-finite command de-energises the servo valve (0 V). Returns the state at
         ``time + period`` and the events that happened in between.
         """
+        self._take_command(time, period, command_v)
+        if self.model == 'linear':
+            return self._update_linear(time, period)
+        return self._output(time + period, self._integrate(time, period))
+
+    def advance(self, time: float, period: float, command_v: float) -> Tuple[list, int, list]:
+        """
+        :meth:`update` of the nonlinear model without building its :class:`PlantOutput`.
+
+        Returns the state ``y`` at ``time + period`` (lift, velocity, p1, p2, spool), the
+        contact mode and the events of the sample (``ev``: seat time, landing velocity, full
+        lift time, ...), as lists: what the plant emulator block turns into its own output.
+        """
+        if self.model == 'linear':
+            raise ValueError('advance() is for the nonlinear model: use update()')
+        self._take_command(time, period, command_v)
+        ev = self._integrate(time, period)
+        st = self._state
+        return st.y.tolist(), st.mode, ev.tolist()
+
+    def _take_command(self, time: float, period: float, command_v: float) -> None:
+        """Check ``period``; hold ``command_v`` from ``time`` (a command edge moves the spool)."""
         if not (period > 0.0 and math.isfinite(period)):
             raise ValueError(f'parameter period={period!r} out of range: allowed (0, inf) s')
         st = self._state
@@ -467,8 +489,10 @@ class CevaPlant:
             # a command edge: the spool follows after the pure delay tau_delay
             st.pending.append((time + self.servo_delay_s(), tgt))
         st.last_command_v = command_v
-        if self.model == 'linear':
-            return self._update_linear(time, period)
+
+    def _integrate(self, time: float, period: float) -> np.ndarray:
+        """Integrate eqs (2)-(4) over ``[time, time + period]``; return the sample's events."""
+        st = self._state
         ev = _new_events()
         ev[7] = st.rebound_pending
         t = time
@@ -494,7 +518,7 @@ class CevaPlant:
         st.time = t_end
         st.rebound_pending = ev[7]
         st.bounces += int(ev[3])
-        return self._output(t_end, ev)
+        return ev
 
     def _output(self, t_end: float, ev: np.ndarray) -> PlantOutput:
         st = self._state

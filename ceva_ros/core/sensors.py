@@ -35,7 +35,7 @@ def sample_index(time: float, period: float) -> int:
     """Return the integer sample index ``k = round(time / period)`` of a sample time."""
     if not period > 0.0:
         raise ValueError(f'parameter period={period!r} out of range: allowed (0, inf) s')
-    return int(round(time / period))
+    return round(time / period)
 
 
 def is_command_on(command_v: float, max_voltage_v: float = 12.0) -> bool:
@@ -257,12 +257,12 @@ class EventDetector:
                 st.missed += 1
                 st.armed = False
             if own_edge:
-                st.edge_sample = int(round(time / period))
+                st.edge_sample = round(time / period)
                 st.armed = True
         if (((lift_m >= self._level) if self._open else (lift_m <= self._level)) if _raw is None
                 else _raw):
             if st.run_len == 0:
-                st.run_start = int(round(time / period))
+                st.run_start = round(time / period)
             st.run_len += 1
         elif st.run_len:
             st.run_len = 0
