@@ -372,37 +372,44 @@ class SensorMonitor:
         """Take this tick's inputs (``(stamp, value)`` or None); return the active faults."""
         self._k = k
         lag = self.config.detector_lag_samples
+        nxt = self._next
+        buf, newest = self._buf, self._newest
         for i, item, shift in ((0, laser, 0), (1, open_contact, lag), (2, close_contact, lag),
                                (3, command, 0)):
             if item is None:
                 continue
             stamp, value = item
             j = int(stamp) - shift
-            if self._next is not None and j < self._next:
+            if nxt is not None and j < nxt:
                 continue
-            if i in (1, 2) and not isinstance(value, bool):
-                value = bool(value.contact) if hasattr(value, 'contact') else bool(value)
-            elif i == 0:
+            if i == 0:
                 value = float(value)
             elif i == 3:
                 value = bool(value)
-            self._buf[i][j] = value
-            if self._newest[i] is None or j > self._newest[i]:
-                self._newest[i] = j
-        known = [n for n in self._newest if n is not None]
+            elif not isinstance(value, bool):
+                value = bool(value.contact) if hasattr(value, 'contact') else bool(value)
+            buf[i][j] = value
+            n = newest[i]
+            if n is None or j > n:
+                newest[i] = j
+        known = [n for n in newest if n is not None]
         if known:
             horizon = max(min(known), max(known) - self.config.max_wait_samples)
-            if self._next is None:
-                self._next = min(known)
-            if horizon - self._next > 10000:
-                self._next = horizon - 10000
-            while self._next <= horizon:
-                j = self._next
-                self._process(j, *(b.pop(j, None) for b in self._buf))
-                self._next = j + 1
-            for b in self._buf:
+            if nxt is None:
+                nxt = min(known)
+            if horizon - nxt > 10000:
+                nxt = horizon - 10000
+            b0, b1, b2, b3 = buf
+            process = self._process
+            while nxt <= horizon:
+                self._next = nxt
+                process(nxt, b0.pop(nxt, None), b1.pop(nxt, None), b2.pop(nxt, None),
+                        b3.pop(nxt, None))
+                nxt += 1
+            self._next = nxt
+            for b in buf:
                 if len(b) > 256:
-                    for old in [s for s in b if s < self._next]:
+                    for old in [s for s in b if s < nxt]:
                         del b[old]
         self.findings.expire(k, self.edges)
         return self.findings.view()

@@ -21,6 +21,8 @@ from ceva_ros.ros.topics import CONTROLLER_STATUS
 
 _FIXED = ('sample_time_s',)
 _S = {name: CONTROLLER_STATUS.index(name) for name in CONTROLLER_STATUS.channels}
+#: Build a NamedTuple from a tuple of its fields without its Python-level ``__new__``.
+_new = tuple.__new__
 
 
 class TimingControllerNode(CevaNode):
@@ -66,10 +68,10 @@ class TimingControllerNode(CevaNode):
             self.clear_fault('lead')
         s = self.core_sample(self.ecu.value_sample)
         w = self.k_origin
-        return EcuOutput(sample=s, preview_sample=s + lead, preview_on=on, cycle_index=cycle,
-                         desired_open_cmd_sample=ocmd - w, desired_close_cmd_sample=ccmd - w,
-                         desired_open_event_sample=oev - w, desired_close_event_sample=cev - w,
-                         rpm=rpm)
+        # EcuOutput(sample, preview_sample, preview_on, cycle_index, desired_open_cmd_sample,
+        # desired_close_cmd_sample, desired_open_event_sample, desired_close_event_sample, rpm)
+        return _new(EcuOutput, (s, s + lead, on, cycle, ocmd - w, ccmd - w, oev - w, cev - w,
+                                rpm))
 
     def _degradation(self, k: int) -> dict:
         """
@@ -84,15 +86,18 @@ class TimingControllerNode(CevaNode):
             (o.value_sample, o.value) if o.new and o.value is not None else None,
             (c.value_sample, c.value) if c.new and c.value is not None else None,
             (k - 1, last.command_on) if last is not None else None)
-        faults = self.faults
-        for name in self._monitored - set(found):
-            faults.clear(name)
-        for name, text in found.items():
-            faults.set(name, text)
-        self._monitored = set(found)
-        watched = dict(found)
+        if found or self._monitored:
+            faults = self.faults
+            for name in self._monitored - set(found):
+                faults.clear(name)
+            for name, text in found.items():
+                faults.set(name, text)
+            self._monitored = set(found)
+        watched = found
         for inp in self.inputs.values():
-            if inp.monitor is not None:
+            if inp.monitor is not None:  # a wire monitor (injected wire faults)
+                if watched is found:
+                    watched = dict(found)
                 watched.update(inp.monitor.active())
         self.degraded = controller_degradation(watched) if watched else {}
         return self.degraded
