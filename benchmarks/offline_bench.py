@@ -82,8 +82,8 @@ def _time_interleaved(args, params, steps, ts, samples):
     gc.collect()
     # the loop pauses the garbage collector while it runs (Bench._advance): paused here for
     # both sides, so that no collection the loop's rows call for falls into the plant's turn;
-    # the collections after the run that scan what the run created (the young and the middle
-    # generation: they hold the rows then, not the rest of the process) go to the loop
+    # the young and middle collections after the run, the ones that would scan what the run
+    # left there, go to the loop (Bench._advance hands its rows to the oldest generation)
     gc.disable()
     try:
         for a in range(0, samples, args.chunk):

@@ -187,7 +187,10 @@ class Bench:
 
         Python's cyclic garbage collector is paused meanwhile (and restored after): the rows
         are tuples of NamedTuples, which it tracks and would scan again and again as they pile
-        up (about 3 % of the plant's time), and the loop creates no reference cycles.
+        up (about 3 % of the plant's time), and the loop creates no reference cycles. After the
+        loop, what it made goes straight to the collector's oldest generation
+        (``gc.freeze()`` then ``gc.unfreeze()``, no scan): the rows live as long as the bench,
+        so the young collections that would scan them next could not free them anyway.
         """
         paused = gc.isenabled()
         gc.disable()
@@ -196,6 +199,8 @@ class Bench:
                 return self._advance_faulted(n)
             return self._advance_plain(n)
         finally:
+            gc.freeze()
+            gc.unfreeze()
             if paused:
                 gc.enable()
 
