@@ -162,6 +162,10 @@ USAGE_CASES = [
     (['plot', 'b', '--out', 'x.png', '--labels', 'a,b'], '--labels'),
     (['plot', 'b', '--out', 'x.unknown'], 'x.unknown'),
     (['export', 'b', '--csv', 'out', '--topic', '/1a'], '/1a'),
+    (['calibrate', '--json', 'a\x00b'], 'NUL'),
+    (['run', '--report', 'a\x00b'], '--report'),
+    (['plot', 'b', '--out', 'x\x00.png'], 'NUL'),
+    (['export', 'b', '--csv', 'o\x00ut'], '--csv'),
     ([], 'COMMAND'),
     (['nope'], 'nope'),
 ]

@@ -76,6 +76,15 @@ def _writable(option: str, path: Path, directory: Path) -> None:
                         f'{exc.strerror or exc}') from None
 
 
+def _given_path(option: str, path) -> Path:
+    """Refuse a path that no file system takes (empty, or with a NUL character)."""
+    if path is None or str(path) == '':
+        raise UsageError(f'{option}: an empty path')
+    if '\x00' in str(path):
+        raise UsageError(f'{option} {str(path)!r}: a path cannot contain a NUL character')
+    return Path(path)
+
+
 def output_file(option: str, path) -> Path:
     """
     Check that a file can be written at ``path`` (created, or replaced if a file is there).
@@ -83,9 +92,7 @@ def output_file(option: str, path) -> Path:
     Raises :class:`PathError` when ``path`` is a directory, an existing file is not writable,
     or its parent cannot be created or written (a file in the way, no write permission).
     """
-    if path is None or str(path) == '':
-        raise UsageError(f'{option}: an empty path')
-    path = Path(path)
+    path = _given_path(option, path)
     if path.is_dir():
         raise PathError(f'{option} {path}: is a directory, not a file')
     if path.exists() and not os.access(path, os.W_OK):
@@ -101,9 +108,7 @@ def output_dir(option: str, path, must_not_exist: bool = False) -> Path:
     Raises :class:`PathError` when ``path`` is a file, exists when it must not, is not
     writable, or its parent cannot be created or written.
     """
-    if path is None or str(path) == '':
-        raise UsageError(f'{option}: an empty path')
-    path = Path(path)
+    path = _given_path(option, path)
     if path.exists() or path.is_symlink():
         if must_not_exist:
             raise PathError(f'{option} {path}: exists already; not overwriting it')
