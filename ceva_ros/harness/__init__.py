@@ -365,12 +365,19 @@ class Graph:
         p.wait(timeout=10)
 
     def restart(self, node: str) -> None:
-        """Start ``node``'s group again (it starts at once and rejoins the running others)."""
+        """
+        Start ``node``'s group again (it starts at once and rejoins the running others).
+
+        Lockstep: with ``start_sample`` -1, at the sample the other groups wait for.
+        """
         g = self.group_of(node)
         # the run's file holds the group (start_at_s -1, keyed by node name): a later file
         # keyed the same way starts it at once, running until stopped
+        again_params = {'start_at_s': 0.0, 'samples': 0}
+        if self.lockstep:
+            again_params['start_sample'] = -1
         again = self.processes.write_params(
-            self.namespace, {n: {'start_at_s': 0.0, 'samples': 0} for n in g}, 'restart.yaml')
+            self.namespace, {n: dict(again_params) for n in g}, 'restart.yaml')
         clean_shared_memory()  # the dead process's ports and segments
         self.processes.start_group(g, self.processes.run_yaml, self.namespace,
                                    self.prefixes.get(group_name(g), ()),

@@ -51,7 +51,8 @@ BASE_SPECS = (
               'run time; 0 starts at once; t > 0 (real time) starts on the first sample at or '
               'after wall time t (s since the epoch), so that processes start on one sample',
               low=-1.0, high=1e10),
-    ParamSpec('start_sample', 0, '1', 'group, lockstep: the first sample k0', low=0,
+    ParamSpec('start_sample', 0, '1', 'group, lockstep: the first sample k0 (-1: join a graph '
+              'that runs already, at the sample its other groups wait for)', low=-1,
               high=2 ** 62, read_only=True),
     ParamSpec('samples', 0, '1', 'group: stop after this many samples (0: never)',
               low=0, high=2 ** 62, read_only=True),
@@ -298,7 +299,9 @@ class CevaNode(Node):
         lockstep window), or, in real time, older than ``input_timeout_s`` ('stale').
         """
         if self.lockstep:
-            if k > self.group.next_sample() + self.group.window + 2 + self.ahead_ns // self.ts_ns:
+            nxt = self.group.next_sample()  # None while the group joins a running graph
+            if nxt is not None and \
+                    k > nxt + self.group.window + 2 + self.ahead_ns // self.ts_ns:
                 raise InputRefused('ahead of clock')
             return
         now = time.time_ns()

@@ -152,6 +152,8 @@ def node_status(node, now_steady_ns: int) -> DiagnosticStatus:
         if n is not None:
             values.append((f'published {out.topic.name}', str(n)))
     if node.lockstep:
+        nxt = node.group.next_sample()
+        values.append(('lockstep_next_sample', 'joining' if nxt is None else str(nxt)))
         values.append(('lockstep_waiting_for', ', '.join(node.group.waiting_for())))
     values.extend(node.extra_diagnostics())
     st = DiagnosticStatus()

@@ -185,6 +185,10 @@ class ProcessGroup:
         if self.clock is None:
             return []
         k = self.clock.next_k()
+        if k is None:  # joining a running graph: the first message of each input
+            return [f'joining: a first {i.topic.name} from {i.producer}' for i in
+                    ([i for i in self.dds_inputs if i.required] or self.pace)
+                    if i.sample is None]
         out = []
         for node in self.nodes:
             if k == self.k0:
@@ -194,10 +198,10 @@ class ProcessGroup:
                     out.append(f'{inp.topic.name} from {inp.producer}')
         return list(dict.fromkeys(out))  # an input several members share: once
 
-    def next_sample(self) -> int:
-        """Return the sample the group runs next (its first before it started)."""
+    def next_sample(self) -> Optional[int]:
+        """Return the sample the group runs next (its first before it started; None: joining)."""
         if self.clock is None:
-            return self.k0
+            return self.k0 if self.k0 >= 0 else None
         return self.clock.next_k()
 
     def poll(self) -> None:

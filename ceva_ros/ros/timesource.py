@@ -42,6 +42,10 @@ BATCH = 20
 CLOCK_EVERY_NS = 10_000_000
 
 
+#: LockstepClock joining a running graph (``start_sample`` -1): its inputs stood still this
+#: long (ns of wall time), so their histories are in.
+JOIN_QUIET_NS = 500_000_000
+
 #: A future that never completes: ``spin_until_future_complete`` spins to its timeout.
 _NEVER = Future()
 
@@ -241,9 +245,12 @@ class LockstepClock(SampleClock):
     def __init__(self, group):
         super().__init__(group)
         p = self.host.params
-        self.k_next = p['start_sample']
+        #: start_sample -1: join a running graph (:meth:`_join`); the first sample is not known
+        self.joining = p['start_sample'] < 0
+        self.k_next = None if self.joining else p['start_sample']
         self.limit = None
-        if p['samples']:
+        self._samples = p['samples']
+        if p['samples'] and not self.joining:
             self.limit = self.k_next + p['samples'] - 1
         self._running = False
         self._again = False
@@ -280,10 +287,41 @@ class LockstepClock(SampleClock):
 
     def extend(self, samples: int) -> None:
         """Allow ``samples`` more samples (the harness's progress chunks) and run."""
+        if self.joining:
+            self._samples += samples
+            return
         if self.limit is None:
             self.limit = self.k_next - 1
         self.limit += samples
         self.poke()
+
+    def _join(self) -> bool:
+        """
+        ``start_sample`` -1: find the sample to start at from the running graph; True once found.
+
+        A group started into a lockstep graph that runs already (a process restarted after a
+        crash) starts at the sample its other groups wait for. They stopped on this group's
+        missing output, so each input of the group (or, for a group without inputs from other
+        processes, each consumer it paces on) has its newest message stamped at that sample
+        or beyond: the group starts at the least of the newest stamps, once every one of them
+        has a message and none came for :data:`JOIN_QUIET_NS` (the wires' histories arrive
+        in a burst; the stalled graph sends nothing new).
+        """
+        group = self.group
+        group.poll()
+        wires = [i for i in group.dds_inputs if i.required] or list(group.pace)
+        if not wires or any(i.sample is None for i in wires):
+            return False
+        # the wires' histories (transient_local) come in a burst: join once they stand still
+        last = max(i.received_ns for i in wires)
+        if time.monotonic_ns() - last < JOIN_QUIET_NS:
+            return False
+        k = min(i.sample for i in wires)
+        self.joining = False
+        self.k0 = self.k_next = k
+        if self._samples:
+            self.limit = k + self._samples - 1
+        return True
 
     def _continue(self) -> None:
         self._timer.cancel()
@@ -299,7 +337,7 @@ class LockstepClock(SampleClock):
         if self._running:
             self._again = True
             return False
-        if self.held:
+        if self.held or (self.joining and not self._join()):
             return False
         more = False
         self._running = True
