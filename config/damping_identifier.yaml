@@ -8,7 +8,7 @@
     lockstep: false
     # group: -1 holds the first sample until this is set at run time; 0 starts at once; t > 0 (real time) starts on the first sample at or after wall time t (s since the epoch), so that processes start on one sample [s], [-1, 1e+10] s
     start_at_s: 0.0
-    # group, lockstep: the first sample k0 [1], [0, 4.61169e+18], read-only
+    # group, lockstep: the first sample k0 (-1: join a graph that runs already, at the sample its other groups wait for) [1], [-1, 4.61169e+18], read-only
     start_sample: 0
     # group: stop after this many samples (0: never) [1], [0, 4.61169e+18], read-only
     samples: 0

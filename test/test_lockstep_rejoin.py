@@ -3,7 +3,8 @@ A process killed in a lockstep run stops the run; started again, it rejoins wher
 
 Lockstep (simulated time): the other groups wait for the dead process's output of the sample
 they need, so simulated time stands still (nothing moves the emulated valve meanwhile), and
-their diagnostics name what they wait for. The process started again with ``start_sample`` -1
+their diagnostics name what they wait for, and after ``LOCKSTEP_STALL_S`` a ``lockstep_stalled``
+fault names the dead producer. The process started again with ``start_sample`` -1
 (what ``Graph.restart`` does in lockstep) starts at that sample: the run goes on without a
 missing or repeated sample on any wire the harness records, and the valve cycles again.
 """
@@ -11,8 +12,10 @@ missing or repeated sample on any wire the harness records, and the valve cycles
 import time
 
 from ceva_ros.core.bench import Scenario
+from ceva_ros.core.wiring import WIRES
 from ceva_ros.harness import Graph
 from ceva_ros.ros import topics
+from ceva_ros.ros.base_node import LOCKSTEP_STALL_S
 from ceva_ros.ros.codec import JointCodec
 from ceva_ros.ros.timesource import spin_until
 import pytest
@@ -28,8 +31,13 @@ def newest(g, key):
 
 
 def diag_value(g, node, key):
+    return last_window(g, node).get(key, '')
+
+
+def last_window(g, node):
+    """Return the newest diagnostics window of ``node`` (its key/values)."""
     w = g.collector.diag.get(f'{g.namespace}/{node}')
-    return w[-1].get(key, '') if w else ''
+    return w[-1] if w else {}
 
 
 def where(g):
@@ -62,6 +70,11 @@ def test_a_restarted_process_rejoins_a_lockstep_run(layout, node):
         waits = {n: diag_value(g, n, 'lockstep_waiting_for') for n in others}
         assert any(node in w for w in waits.values()), waits
 
+        def stalled():  # a fault once a sample waited LOCKSTEP_STALL_S, naming the producer
+            return [n for n in others if 'lockstep_stalled' in diag_value(g, n, 'faults')
+                    and node in diag_value(g, n, 'faults')]
+        assert spin_until(g.executor, stalled, LOCKSTEP_STALL_S + 5.0), where(g)
+
         target = max(stood.values()) + 3000
 
         def moved():
@@ -81,11 +94,19 @@ def test_a_restarted_process_rejoins_a_lockstep_run(layout, node):
             print(f'{node} started again: the run did not move; killed and started once more')
             g.kill(node)
         assert spin_until(g.executor, lambda: min(newest(g, k) for k in WATCH) > target, 60.0)
-        for key in WATCH:  # no sample missing or repeated on any wire, across the restart
-            store = g.collector.raw[key]
-            ks = [k for k in store if stood[key] - 200 <= k <= target]
+        assert spin_until(g.executor, lambda: not any(
+            'lockstep_stalled' in diag_value(g, n, 'faults') for n in g.bench_nodes), 5.0)
+        restarted = g.group_of(node)
+        for key in WATCH:  # the others ran every sample across the restart
+            if WIRES[key].producer in restarted:
+                continue  # the harness is one more reader of it, which may match it late
+            ks = [k for k in g.collector.raw[key] if stood[key] - 200 <= k <= target]
             assert ks == list(range(ks[0], ks[-1] + 1)), key
             assert ks[0] <= stood[key] - 150 and ks[-1] >= target - 10, key
+        for n in g.bench_nodes:  # and the restarted one sent nothing older than they had
+            if n not in restarted:
+                assert not any(k.startswith('refused ') and 'out of order' in k for k in
+                               last_window(g, n)), (n, last_window(g, n))
         lifts = [_VALVE.unpack(g.collector.raw['valve_state'][k])[2][0]
                  for k in range(max(stood.values()) + 1, target)
                  if k in g.collector.raw['valve_state']]

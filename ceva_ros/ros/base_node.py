@@ -84,6 +84,10 @@ BASE_SPECS = (
               'this counts as late', low=0.0, high=1.0),
 )
 
+#: Lockstep: a sample that has waited this long (s of wall time) for an input of a node is a
+#: fault of that node (``lockstep_stalled``), so that a dead producer shows in the health view.
+LOCKSTEP_STALL_S = 5.0
+
 #: The parameters of the process group (every member must agree).
 GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',
                 'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s')
@@ -155,6 +159,7 @@ class CevaNode(Node):
         self.first_tick_steady_ns: Optional[int] = None
         self.injected: Optional[NodeFaults] = None  # built at start(), once the inputs are
         self._started = False
+        self._stall_k, self._stall_since = None, 0
         self._diag_pub = self.create_publisher(
             DiagnosticArray, topics.topic('diagnostics').name, topics.DIAGNOSTICS_QOS)
         self._diag_timer = self.create_timer(
@@ -435,10 +440,38 @@ class CevaNode(Node):
             else:
                 self.clear_fault('second_lockstep_graph')
 
+    def check_stall(self) -> None:
+        """
+        Lockstep: ``lockstep_stalled`` while the group's next sample waits for this node's input.
+
+        Raised once the sample has waited :data:`LOCKSTEP_STALL_S` (a producer that died or
+        never started: simulated time stands still, nothing moves the valve), naming the
+        inputs; cleared when the sample runs. Checked every diagnostics period.
+        """
+        clock = self.group.clock
+        if not self.lockstep or clock is None:
+            return
+        k = self.group.next_sample()
+        now = time.monotonic_ns()
+        if k != self._stall_k:
+            self._stall_k, self._stall_since = k, now
+            self.clear_fault('lockstep_stalled')
+            return
+        if k is None or clock.held or clock.done or k == self.group.k0:
+            return
+        missing = [f'{inp.topic.name} from {inp.producer}' for inp in self.inputs.values()
+                   if not inp.ready(k)]
+        if missing and now - self._stall_since >= LOCKSTEP_STALL_S * 1e9:
+            self.set_fault('lockstep_stalled', f'sample {k} has waited more than '
+                           f'{LOCKSTEP_STALL_S:g} s for {", ".join(missing)}')
+        elif not missing:
+            self.clear_fault('lockstep_stalled')
+
     def publish_diagnostics(self) -> None:
         """Publish the DiagnosticArray on /diagnostics."""
         try:
             self.check_clashes()
+            self.check_stall()
             arr = DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()
             arr.status = [self.diagnostic_status()]
