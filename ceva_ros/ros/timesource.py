@@ -304,19 +304,27 @@ class LockstepClock(SampleClock):
         missing output, so each input of the group (or, for a group without inputs from other
         processes, each consumer it paces on) has its newest message stamped at that sample
         or beyond: the group starts at the least of the newest stamps, once every one of them
-        has a message and none came for :data:`JOIN_QUIET_NS` (the wires' histories arrive
-        in a burst; the stalled graph sends nothing new).
+        has a message, none came for :data:`JOIN_QUIET_NS` (the wires' histories arrive in a
+        burst; the stalled graph sends nothing new) and their newest stamps lie within the
+        lockstep window of each other (or ten times as long passed). Should a history still
+        come in after that (a process starved on a loaded machine), the group runs on through
+        it, its outputs refused by the others as older than what they have, up to the sample
+        they wait for.
         """
         group = self.group
         group.poll()
         wires = [i for i in group.dds_inputs if i.required] or list(group.pace)
         if not wires or any(i.sample is None for i in wires):
             return False
-        # the wires' histories (transient_local) come in a burst: join once they stand still
+        # the wires' histories (transient_local) come in a burst: join once they stand still,
+        # and all within the lockstep window of each other (as a stalled graph leaves them)
         last = max(i.received_ns for i in wires)
         if time.monotonic_ns() - last < JOIN_QUIET_NS:
             return False
         k = min(i.sample for i in wires)
+        if max(i.sample for i in wires) - k > group.window + 2 and \
+                time.monotonic_ns() - last < JOIN_QUIET_NS * 10:
+            return False
         self.joining = False
         self.k0 = self.k_next = k
         if self._samples:
