@@ -16,7 +16,9 @@ The sample clock of a process group: one strategy per way of running time.
   group of processes runs as fast as its slowest wire allows and computes exactly what the
   offline bench computes; an outside node that publishes one stamped output per input sample
   takes part with no extra protocol. The group hosting the plant emulator publishes ``/clock``
-  for ``use_sim_time`` (the latest sample, at most 100 times per second of wall time).
+  for ``use_sim_time`` (the latest sample, at most 100 times per second of wall time). A group
+  started with ``start_sample`` -1 joins a graph that runs already, at the sample its other
+  groups wait for (a process started again after a crash).
 
 Both hold the first sample while ``start_at_s`` is -1 (a harness starting several processes on
 one sample), and both make every member account the one sample clock's tick time.
