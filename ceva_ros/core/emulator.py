@@ -155,9 +155,8 @@ class PlantEmulator:
             self.started = True
             y = plant.state.y
             x, v, p1, p2 = (float(y[i]) for i in range(4))
-            pr = plant.params
             return EmulatorOutput(
-                x, v, p1, p2, True, False, p1 * pr.area_1_m2 - p2 * pr.area_2_m2, temp,
+                x, v, p1, p2, True, False, p1 * self._a1 - p2 * self._a2, temp,
                 nan, nan, nan, self.last_landing_mps, self.laser.update(time, period, x),
                 self.command_lost)
         if self._linear:

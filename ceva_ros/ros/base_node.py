@@ -459,8 +459,7 @@ class CevaNode(Node):
             return
         if k is None or clock.held or clock.done or k == self.group.k0:
             return
-        missing = [f'{inp.topic.name} from {inp.producer}' for inp in self.inputs.values()
-                   if not inp.ready(k)]
+        missing = self.group.missing_inputs(self, k)
         if missing and now - self._stall_since >= LOCKSTEP_STALL_S * 1e9:
             self.set_fault('lockstep_stalled', f'sample {k} has waited more than '
                            f'{LOCKSTEP_STALL_S:g} s for {", ".join(missing)}')

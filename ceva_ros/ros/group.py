@@ -186,17 +186,29 @@ class ProcessGroup:
             return []
         k = self.clock.next_k()
         if k is None:  # joining a running graph: the first message of each input
-            return [f'joining: a first {i.topic.name} from {i.producer}' for i in
-                    ([i for i in self.dds_inputs if i.required] or self.pace)
-                    if i.sample is None]
+            return [f'joining: a first {i.topic.name} from {i.producer}'
+                    for i in self.join_wires() if i.sample is None]
         out = []
         for node in self.nodes:
             if k == self.k0:
                 break
-            for inp in node.inputs.values():
-                if not inp.ready(k):
-                    out.append(f'{inp.topic.name} from {inp.producer}')
+            out += self.missing_inputs(node, k)
         return list(dict.fromkeys(out))  # an input several members share: once
+
+    @staticmethod
+    def missing_inputs(node, k: int) -> List[str]:
+        """Lockstep: ``node``'s inputs (``topic from producer``) still without sample ``k - 1``."""
+        return [f'{inp.topic.name} from {inp.producer}' for inp in node.inputs.values()
+                if not inp.ready(k)]
+
+    def join_wires(self) -> list:
+        """
+        Lockstep, joining a running graph: the wires whose stamps tell where it stands.
+
+        The required inputs from other processes or, for a group without any, the consumers'
+        outputs it paces on.
+        """
+        return [i for i in self.dds_inputs if i.required] or list(self.pace)
 
     def next_sample(self) -> Optional[int]:
         """Return the sample the group runs next (its first before it started; None: joining)."""

@@ -315,17 +315,16 @@ class LockstepClock(SampleClock):
         """
         group = self.group
         group.poll()
-        wires = [i for i in group.dds_inputs if i.required] or list(group.pace)
+        wires = group.join_wires()
         if not wires or any(i.sample is None for i in wires):
             return False
         # the wires' histories (transient_local) come in a burst: join once they stand still,
         # and all within the lockstep window of each other (as a stalled graph leaves them)
-        last = max(i.received_ns for i in wires)
-        if time.monotonic_ns() - last < JOIN_QUIET_NS:
+        quiet = time.monotonic_ns() - max(i.received_ns for i in wires)
+        if quiet < JOIN_QUIET_NS:
             return False
         k = min(i.sample for i in wires)
-        if max(i.sample for i in wires) - k > group.window + 2 and \
-                time.monotonic_ns() - last < JOIN_QUIET_NS * 10:
+        if max(i.sample for i in wires) - k > group.window + 2 and quiet < JOIN_QUIET_NS * 10:
             return False
         self.joining = False
         self.k0 = self.k_next = k
