@@ -217,6 +217,31 @@ def test_emulator_output_equals_the_plant_output_record(temp_c):
         CevaPlant(model='linear').advance(0.0, TS, 0.0)
 
 
+def test_emulator_short_path_equals_its_general_path():
+    """
+    The emulator's short path (constant oil, ideal laser) gives what its general path gives.
+
+    The general path runs here through a cold-start "ramp" from the temperature to itself
+    (the same oil throughout); commands lost in between and a run-time oil temperature change
+    go through both.
+    """
+    short = PlantEmulator({'oil_temp_c': 20.0})
+    general = PlantEmulator({'oil_temp_c': 20.0, 'oil_ramp_to_c': 20.0, 'oil_ramp_s': 10.0})
+    cmds = [12.0 if 5 <= i < 30 or 60 <= i < 90 else 0.0 for i in range(140)]
+    cmds[40] = cmds[70] = None  # the command wire lost for a sample
+    fields = 0
+    for i, c in enumerate(cmds):
+        if i == 50:  # both at the same new temperature from here on
+            short.set_oil_temp(35.0)
+            general.set_oil_temp(35.0)
+            general.plant.oil_temp_c = 35.0
+            general.ramp_to_c = None
+        a, b = short.update(i * TS, TS, c), general.update(i * TS, TS, c)
+        assert repr(a) == repr(b), i  # every field, exact floats, nan equals nan
+        fields += not math.isnan(a.seat_time_s)
+    assert short._fast is not None and general._fast is None
+    assert fields >= 2 and short.update(141 * TS, TS, 0.0).oil_temp_c == 35.0
+
 def test_non_finite_command_de_energises():
     plant = CevaPlant(oil_temp_c=40.0)
     for i in range(12):

@@ -106,6 +106,7 @@ class PlantEmulator:
         self._max_lift_m = self.params.max_lift_m
         self._a1, self._a2 = self.params.area_1_m2, self.params.area_2_m2
         self.started = False
+        self._fast = None
         self.command_lost = False
         self.last_landing_mps = 0.0
 
@@ -127,6 +128,22 @@ class PlantEmulator:
         self.oil_temp_c0 = float(oil_temp_c)
         if self.ramp_to_c is None:
             self.plant.oil_temp_c = self.oil_temp_c0
+        if self.started:
+            self._fast_path()
+
+    def _fast_path(self) -> None:
+        """
+        Set up :meth:`update`'s short path for the common case, or none.
+
+        The nonlinear plant (``CevaPlant.advance``), a constant oil temperature (no cold-start
+        ramp) and an ideal laser (which reads the lift itself); the plant object it was made
+        for, so that a plant swapped in is never stepped through the old one.
+        """
+        self._fast = None
+        if not self._linear and self.ramp_to_c is None and self._ideal_laser:
+            plant = self.plant
+            self._fast = (plant, plant.advance, self._max_lift_m, self._a1, self._a2,
+                          self.oil_temp_c0)
 
     def temperature(self, t: float) -> float:
         """Oil temperature at time ``t`` of the emulator's schedule."""
@@ -139,6 +156,26 @@ class PlantEmulator:
         The first call returns the rest state (nothing integrated). ``command_v`` None: the
         command wire is lost, the servo valve is de-energised (0 V, see the module docstring).
         """
+        fast = self._fast
+        if fast is not None and command_v is not None and fast[0] is self.plant:
+            # the common sample: nonlinear plant, constant oil temperature, an ideal laser
+            plant, advance, max_lift, a1, a2, temp = fast
+            y, mode, ev = advance(time - period, period, command_v)
+            x, v, p1, p2, _ = y
+            if mode:  # at rest on a stop: MODE_SEAT 1 (x = 0) or MODE_TOP 2 (x = max lift)
+                v = 0.0
+                seated = mode == 1
+                full_open = not seated
+            else:
+                seated = x <= 0.0
+                full_open = x >= max_lift
+            landing = ev[1]
+            if landing == landing:  # not nan: an impact in this sample
+                self.last_landing_mps = abs(landing)
+            self.command_lost = False
+            return _new(EmulatorOutput, (
+                x, v, p1, p2, seated, full_open, p1 * a1 - p2 * a2, temp, ev[2], ev[0],
+                landing, self.last_landing_mps, x, False))
         lost = command_v is None
         self.command_lost = lost
         if lost:
@@ -153,6 +190,7 @@ class PlantEmulator:
         nan = math.nan
         if not self.started:
             self.started = True
+            self._fast_path()
             y = plant.state.y
             x, v, p1, p2 = (float(y[i]) for i in range(4))
             return EmulatorOutput(
