@@ -242,6 +242,7 @@ def test_emulator_short_path_equals_its_general_path():
     assert short._fast is not None and general._fast is None
     assert fields >= 2 and short.update(141 * TS, TS, 0.0).oil_temp_c == 35.0
 
+
 def test_non_finite_command_de_energises():
     plant = CevaPlant(oil_temp_c=40.0)
     for i in range(12):
