@@ -44,7 +44,8 @@ sys.path.insert(0, HERE)
 from ceva_ros.core.bench import Scenario  # noqa: E402
 from ceva_ros.harness import config_dir, Graph, node_params  # noqa: E402
 from ceva_ros.nodes.registry import group_name, NODES, parse_layout  # noqa: E402
-from rclpy_floor import median, print_realtime, summarize, worst  # noqa: E402
+from rclpy_floor import (context_switches, median, print_realtime, summarize,  # noqa: E402,E501
+                         worst)
 
 LAYOUTS = ('one', 'bench', 'bench+ext', 'each')
 #: Lockstep samples per layout unless --lockstep-samples says otherwise.
@@ -201,9 +202,11 @@ def _progress(label: str, cpu_pids, state):
         now = time.monotonic()
         if state.get('t0') is None:
             state['t0'], state['cpu0'] = now, {k: cpu_seconds(p) for k, p in cpu_pids.items()}
-            state['shown'] = now
+            state['ctx0'] = {k: context_switches(p) for k, p in cpu_pids.items()}
+            state['shown'], state['done0'] = now, done
         if done >= total:
             state['t1'], state['cpu1'] = now, {k: cpu_seconds(p) for k, p in cpu_pids.items()}
+            state['ctx1'] = {k: context_switches(p) for k, p in cpu_pids.items()}
         if (now - state['shown'] >= 10.0 or done >= total) and not state.get('finished'):
             state['shown'] = now
             state['finished'] = done >= total
@@ -296,11 +299,49 @@ def lockstep(name: str, samples: int, watch) -> dict:
     state = {}
     try:
         g.start(samples=samples)
-        g.run(samples=samples, progress=_progress(f'{name} lockstep', {}, state))
+        pids = _pids(g)
+        g.run(samples=samples, progress=_progress(f'{name} lockstep', pids, state))
         wall = g.wall_s
     finally:
         g.stop()
-    return {'label': name, 'samples': samples, 'wall_s': wall, 'samples_per_s': samples / wall}
+    procs = {}
+    n = samples - state.get('done0', 0)
+    nodes = {label: [] for label in pids}
+    for g_nodes in g.layout:
+        label = group_name(g_nodes) + (' (harness)' if g.in_process else '')
+        nodes.setdefault(label, []).extend(g_nodes)
+    for x in external:
+        nodes.setdefault(f'{x} (external)', []).append(x)
+    if state.get('cpu1') and n > 0:  # from the first progress call to the last
+        for label in pids:
+            procs[label] = {
+                'nodes': nodes.get(label, []),
+                'cpu_us_per_sample': 1e6 * (state['cpu1'][label] - state['cpu0'][label]) / n,
+                'switches_per_sample': (state['ctx1'][label] - state['ctx0'][label]) / n}
+    return {'label': name, 'samples': samples, 'wall_s': wall, 'samples_per_s': samples / wall,
+            'processes': procs}
+
+
+def print_lockstep_cpu(out) -> None:
+    """Print CPU time and context switches per sample of each process, layout beside floor."""
+    names = [x for x in out['lockstep'] if out['lockstep'][x].get('processes')]
+    if not names:
+        return
+    print('\n== lockstep CPU per sample and process (us), voluntary context switches per sample'
+          ' (all threads), layout | its floor')
+    for name in names:
+        fl = out['floor']['lockstep'].get(name, {}).get('processes', {})
+        by_nodes = {frozenset(v['nodes']): v for v in fl.values()}
+        total = [0.0, 0.0]
+        for label, v in out['lockstep'][name]['processes'].items():
+            f = by_nodes.get(frozenset(v['nodes']), {}) if v['nodes'] else {}
+            fcpu, fsw = f.get('cpu_us_per_sample'), f.get('switches_per_sample')
+            total[0] += v['cpu_us_per_sample']
+            total[1] += fcpu or 0.0
+            print(f'{name:10s} {label:32s} {v["cpu_us_per_sample"]:7.1f} {_fmt(fcpu, "7.1f"):>7}'
+                  f'   {v["switches_per_sample"]:5.1f} {_fmt(fsw, "5.1f"):>5}')
+        print(f'{name:10s} {"all processes":32s} {total[0]:7.1f} '
+              f'{total[1] if fl else float("nan"):7.1f}')
 
 
 def floor(argv, label: str, timeout_s: float) -> dict:
@@ -527,6 +568,7 @@ def main(argv=None) -> int:
             for name, v in out['floor']['lockstep'].items():
                 print(f'{name:12s} {v["samples_per_s"]:10.0f}  ({v["completed"]} samples in '
                       f'{v["wall_s"]:.2f} s)')
+    print_lockstep_cpu(out)
     rows = []
     for name, r in out['realtime'].items():
         rows += realtime_rows(name, r, out['floor']['realtime'].get(name))

@@ -302,6 +302,25 @@ def cpu_seconds():
     return t.user + t.system
 
 
+def context_switches(pid='self'):
+    """Return the voluntary context switches of a process, all its threads (/proc)."""
+    n = 0
+    try:
+        tasks = os.listdir(f'/proc/{pid}/task')
+    except OSError:
+        return 0
+    for tid in tasks:
+        try:
+            with open(f'/proc/{pid}/task/{tid}/status') as f:
+                for line in f:
+                    if line.startswith('voluntary_ctxt_switches'):
+                        n += int(line.split()[1])
+                        break
+        except OSError:  # a thread that ended meanwhile
+            pass
+    return n
+
+
 class FloorInput:
     """A cross-process input of one node: its subscription, newest sample, late count."""
 
@@ -602,6 +621,7 @@ def _lockstep_loop(group, executor, never, buf, samples, window):
         i.on_arrival = poke
     t0 = time.monotonic()
     cpu0 = cpu_seconds()
+    ctx0 = context_switches()
     end = t0 + 600.0
     while state['k'] <= limit and time.monotonic() < end:
         if poke():
@@ -609,8 +629,11 @@ def _lockstep_loop(group, executor, never, buf, samples, window):
         else:
             executor.spin_until_future_complete(never, timeout_sec=0.02)
     t1 = time.monotonic()
+    n = max(state['k'], 1)
     return {'samples': state['k'], 'start_mono': t0, 'end_mono': t1,
-            'cpu_pct': 100.0 * (cpu_seconds() - cpu0) / max(t1 - t0, 1e-9)}
+            'cpu_pct': 100.0 * (cpu_seconds() - cpu0) / max(t1 - t0, 1e-9),
+            'cpu_us_per_sample': 1e6 * (cpu_seconds() - cpu0) / n,
+            'switches_per_sample': (context_switches() - ctx0) / n}
 
 
 class Children:
@@ -718,8 +741,11 @@ def run_groups_lockstep(args, layout):
             'samples': args.lockstep, 'completed': done, 'wall_s': wall,
             'samples_per_s': done / wall if wall > 0 else float('nan'),
             'matched_before_start': all(ready),
-            'processes': {process_label(g): {'nodes': list(g), 'cpu_pct': r['cpu_pct']}
-                          for g, r in zip(layout, results)}}
+            'processes': {process_label(g): {
+                'nodes': list(g), 'cpu_pct': r['cpu_pct'],
+                'cpu_us_per_sample': r['cpu_us_per_sample'],
+                'switches_per_sample': r['switches_per_sample']}
+                for g, r in zip(layout, results)}}
 
 
 # -- the 1 ms timer modes -------------------------------------------------------------------------
@@ -902,7 +928,9 @@ def main(argv=None) -> int:
         print(f'\n== lockstep floor, {r["label"]}: {r["completed"]} of {r["samples"]} samples '
               f'in {r["wall_s"]:.2f} s: {r["samples_per_s"]:.0f} samples per second')
         for label, v in r['processes'].items():
-            print(f'  {label:28s} CPU {v["cpu_pct"]:5.1f} % of one core  {",".join(v["nodes"])}')
+            print(f'  {label:28s} CPU {v["cpu_pct"]:5.1f} % of one core, '
+                  f'{v["cpu_us_per_sample"]:6.1f} us and {v["switches_per_sample"]:4.1f} '
+                  f'voluntary context switches per sample  {",".join(v["nodes"])}')
     elif layout is not None:
         print(f'settings: real-time floor, groups {layout_text(layout)}, {args.duration:g} s '
               f'per group, one spin-waiting 1 kHz loop per process (margin {args.margin_us:g} '
