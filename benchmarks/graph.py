@@ -341,7 +341,7 @@ def print_lockstep_cpu(out) -> None:
             print(f'{name:10s} {label:32s} {v["cpu_us_per_sample"]:7.1f} {_fmt(fcpu, "7.1f"):>7}'
                   f'   {v["switches_per_sample"]:5.1f} {_fmt(fsw, "5.1f"):>5}')
         print(f'{name:10s} {"all processes":32s} {total[0]:7.1f} '
-              f'{total[1] if fl else float("nan"):7.1f}')
+              f'{_fmt(total[1] if fl else None, "7.1f"):>7}')
 
 
 def floor(argv, label: str, timeout_s: float) -> dict:
