@@ -8,7 +8,9 @@ Offline bench benchmark: the Figure 11 loop against its plant alone, and the exp
    ratio (goal: the loop costs at most 25 % on top of the plant, ratio <= 1.25) and the
    loop's speed against real time. Within each run the two alternate every ``--chunk``
    samples (loop, plant, loop, plant, ...) so that a slow phase of a shared machine, tens of
-   milliseconds long, hits both alike; the ratio is the median of the runs' ratios.
+   milliseconds long, hits both alike. This runs in ``--processes`` fresh processes one after
+   the other (one interpreter's figure moves by a few points with how its objects happen to
+   lie in memory); the ratio judged is the median of all their runs' ratios.
 2. ``--blocks``: what each block costs inside the loop: the loop again with that block replaced
    by a replay of its recorded outputs, paired with a whole-loop run; the difference is the
    block's cost (``every block``: all six replayed, the difference is all but the loop's own
@@ -17,8 +19,8 @@ Offline bench benchmark: the Figure 11 loop against its plant alone, and the exp
    (``--workers 1``) and on every core, side by side: wall times, ratio (goal: parallel at most
    60 % of serial on 2 cores) and whether the JSON results are identical.
 
-    .venv/bin/python benchmarks/offline_bench.py --cycles 50 --repeat 7
-    .venv/bin/python benchmarks/offline_bench.py --cycles 50 --repeat 7 --blocks
+    .venv/bin/python benchmarks/offline_bench.py --cycles 50 --repeat 11 --processes 5
+    .venv/bin/python benchmarks/offline_bench.py --cycles 50 --repeat 7 --processes 1 --blocks
     .venv/bin/python benchmarks/offline_bench.py --experiments-only --experiments
 """
 
@@ -27,6 +29,7 @@ import gc
 import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -165,6 +168,50 @@ def loop_vs_plant(args):
     return ok, out
 
 
+def loop_vs_plant_processes(args):
+    """
+    Section 1 in ``--processes`` fresh processes, one after the other; the verdict on all pairs.
+
+    One process's figure depends on how that interpreter happened to lay out its objects and
+    on the machine's phase while it ran (the ratio of one run of 11 pairs lands anywhere
+    between about 20 and 26 % on this VM); the median of the pairs of several processes is
+    the figure to judge.
+    """
+    ratios, per_process, loops, plants = [], [], [], []
+    samples = None
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.processes):
+            out = os.path.join(tmp, f'{i}.json')
+            cmd = [sys.executable, os.path.abspath(__file__), '--processes', '1', '--json', out,
+                   '--cycles', str(args.cycles), '--repeat', str(args.repeat), '--chunk',
+                   str(args.chunk), '--temp', str(args.temp), '--rpm', str(args.rpm),
+                   '--controller', args.controller, '--model', args.model]
+            print(f'== process {i + 1} of {args.processes}', flush=True)
+            subprocess.run(cmd, check=False)
+            try:
+                with open(out) as f:
+                    loop = json.load(f)['loop']
+            except (OSError, ValueError, KeyError):
+                raise SystemExit(f'offline_bench.py: process {i + 1} gave no result')
+            samples = loop['samples']
+            ratios += loop['ratios']
+            per_process.append(loop['ratio_median'])
+            loops += loop['loop_s']
+            plants += loop['plant_s']
+            print()
+    ratio = statistics.median(ratios)
+    ok = ratio <= GOAL_LOOP_RATIO
+    print(f'== {args.processes} processes x {args.repeat} pairs: loop / plant = {ratio:.3f} '
+          f'(median of all {len(ratios)} pairs; per process '
+          f'{", ".join(f"{r:.3f}" for r in per_process)}; plant alone '
+          f'{statistics.median(plants) / samples * 1e6:.1f} us, whole loop '
+          f'{statistics.median(loops) / samples * 1e6:.1f} us per sample): the loop costs '
+          f'{(ratio - 1.0) * 100:.1f} % on top of the plant; goal <= '
+          f'{(GOAL_LOOP_RATIO - 1) * 100:.0f} %: {"PASS" if ok else "FAIL"}')
+    return ok, {'samples': samples, 'ratios': ratios, 'ratio_median': ratio,
+                'per_process_median': per_process, 'plant_s': plants, 'loop_s': loops}
+
+
 def _tree(path):
     files = {}
     for name in sorted(os.listdir(path)):
@@ -207,6 +254,8 @@ def main(argv=None):
     p.add_argument('--rpm', type=float, default=1000.0)
     p.add_argument('--controller', default='paper-sensorless')
     p.add_argument('--model', default='nonlinear', choices=('nonlinear', 'linear'))
+    p.add_argument('--processes', type=int, default=3,
+                   help='fresh processes the loop benchmark runs in, one after the other')
     p.add_argument('--blocks', action='store_true', help='cost of each block inside the loop')
     p.add_argument('--experiments', action='store_true',
                    help='experiment all serial and on every core, side by side')
@@ -215,11 +264,17 @@ def main(argv=None):
     p.add_argument('--workers', type=int, default=None, help='workers of the parallel run')
     p.add_argument('--json', metavar='FILE', help='write the results as JSON')
     args = p.parse_args(argv)
-    if args.cycles < 1 or args.repeat < 1:
-        p.error('--cycles and --repeat must be >= 1')
+    if args.cycles < 1 or args.repeat < 1 or args.processes < 1:
+        p.error('--cycles, --repeat and --processes must be >= 1')
     ok, out = True, {'settings': vars(args)}
     if not args.experiments_only:
-        good, out['loop'] = loop_vs_plant(args)
+        if args.processes > 1:
+            good, out['loop'] = loop_vs_plant_processes(args)
+            if args.blocks:  # in this process: its own loop / plant pairs, then the blocks
+                print()
+                out['blocks'] = loop_vs_plant(args)[1].get('blocks_us')
+        else:
+            good, out['loop'] = loop_vs_plant(args)
         ok = ok and good
     if args.experiments or args.experiments_only:
         good, out['experiments'] = experiments_side_by_side(args)
