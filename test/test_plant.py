@@ -222,11 +222,14 @@ def test_emulator_short_path_equals_its_general_path():
     The emulator's short path (constant oil, ideal laser) gives what its general path gives.
 
     The general path runs here through a cold-start "ramp" from the temperature to itself
-    (the same oil throughout); commands lost in between and a run-time oil temperature change
-    go through both.
+    (the same oil throughout), and with a laser that has a resolution (its reading quantised,
+    the rest the same); commands lost in between and a run-time oil temperature change go
+    through all three.
     """
     short = PlantEmulator({'oil_temp_c': 20.0})
     general = PlantEmulator({'oil_temp_c': 20.0, 'oil_ramp_to_c': 20.0, 'oil_ramp_s': 10.0})
+    res = 1e-4  # a laser with a resolution: the general path, the same plant
+    quantised = PlantEmulator({'oil_temp_c': 20.0, 'laser.resolution_m': res})
     cmds = [12.0 if 5 <= i < 30 or 60 <= i < 90 else 0.0 for i in range(140)]
     cmds[40] = cmds[70] = None  # the command wire lost for a sample
     fields = 0
@@ -234,12 +237,16 @@ def test_emulator_short_path_equals_its_general_path():
         if i == 50:  # both at the same new temperature from here on
             short.set_oil_temp(35.0)
             general.set_oil_temp(35.0)
+            quantised.set_oil_temp(35.0)
             general.plant.oil_temp_c = 35.0
             general.ramp_to_c = None
         a, b = short.update(i * TS, TS, c), general.update(i * TS, TS, c)
         assert repr(a) == repr(b), i  # every field, exact floats, nan equals nan
+        q = quantised.update(i * TS, TS, c)
+        assert repr(q._replace(laser_m=a.laser_m)) == repr(a), i
+        assert q.laser_m == round(a.lift_m / res) * res, i
         fields += not math.isnan(a.seat_time_s)
-    assert short._fast is not None and general._fast is None
+    assert short._fast is not None and general._fast is None and quantised._fast is None
     assert fields >= 2 and short.update(141 * TS, TS, 0.0).oil_temp_c == 35.0
 
 

@@ -16,7 +16,7 @@ valve is then de-energised (0 V: the spring and the return chamber close the val
 """
 
 import math
-from typing import Any, Mapping, NamedTuple, Optional
+from typing import Any, Mapping, NamedTuple, Optional, Union
 
 from ceva_ros.core.oil import OIL_SPECS
 from ceva_ros.core.paramspec import ParamSpec
@@ -141,9 +141,13 @@ class PlantEmulator:
         """
         self._fast = None
         if not self._linear and self.ramp_to_c is None and self._ideal_laser:
-            plant = self.plant
-            self._fast = (plant, plant.advance, self._max_lift_m, self._a1, self._a2,
-                          self.oil_temp_c0)
+            self._fast = self._step(self.oil_temp_c0, False)
+
+    def _step(self, temp: float, lost: bool) -> tuple:
+        """What a nonlinear sample of :meth:`update` needs: plant, constants, temperature."""
+        plant = self.plant
+        return (plant, plant.advance, self._max_lift_m, self._a1, self._a2, temp,
+                None if self._ideal_laser else self.laser.update, lost)
 
     def temperature(self, t: float) -> float:
         """Oil temperature at time ``t`` of the emulator's schedule."""
@@ -156,26 +160,43 @@ class PlantEmulator:
         The first call returns the rest state (nothing integrated). ``command_v`` None: the
         command wire is lost, the servo valve is de-energised (0 V, see the module docstring).
         """
-        fast = self._fast
-        if fast is not None and command_v is not None and fast[0] is self.plant:
-            # the common sample: nonlinear plant, constant oil temperature, an ideal laser
-            plant, advance, max_lift, a1, a2, temp = fast
-            y, mode, ev = advance(time - period, period, command_v)
-            x, v, p1, p2, _ = y
-            if mode:  # at rest on a stop: MODE_SEAT 1 (x = 0) or MODE_TOP 2 (x = max lift)
-                v = 0.0
-                seated = mode == 1
-                full_open = not seated
-            else:
-                seated = x <= 0.0
-                full_open = x >= max_lift
-            landing = ev[1]
-            if landing == landing:  # not nan: an impact in this sample
-                self.last_landing_mps = abs(landing)
-            self.command_lost = False
-            return _new(EmulatorOutput, (
-                x, v, p1, p2, seated, full_open, p1 * a1 - p2 * a2, temp, ev[2], ev[0],
-                landing, self.last_landing_mps, x, False))
+        step = self._fast  # the common sample: constant oil, ideal laser, a command
+        if step is None or command_v is None or step[0] is not self.plant:
+            step = self._general(time, period, command_v)
+            if step.__class__ is EmulatorOutput:  # the first sample, or the linear model
+                return step
+            if command_v is None:
+                command_v = 0.0
+        # the state and events as lists, without the plant's own output record
+        plant, advance, max_lift, a1, a2, temp, laser_update, lost = step
+        y, mode, ev = advance(time - period, period, command_v)
+        x, v, p1, p2, _ = y
+        if mode:  # at rest on a stop: MODE_SEAT 1 (x = 0) or MODE_TOP 2 (x = max lift)
+            v = 0.0
+            seated = mode == 1
+            full_open = not seated
+        else:
+            seated = x <= 0.0
+            full_open = x >= max_lift
+        landing = ev[1]
+        if landing == landing:  # not nan: an impact in this sample
+            self.last_landing_mps = abs(landing)
+        self.command_lost = lost
+        # an ideal laser (Table 1's default) reads the lift itself
+        return _new(EmulatorOutput, (
+            x, v, p1, p2, seated, full_open, p1 * a1 - p2 * a2, temp, ev[2], ev[0], landing,
+            self.last_landing_mps, x if laser_update is None else laser_update(time, period, x),
+            lost))
+
+    def _general(self, time: float, period: float,
+                 command_v: Optional[float]) -> Union[EmulatorOutput, tuple]:
+        """
+        :meth:`update` of any sample but the common one.
+
+        Returns the output of the first sample and of the linear model, else what the nonlinear
+        sample needs (:meth:`_step`): the oil temperature of the cold-start ramp, a laser with
+        noise or resolution, the command wire lost.
+        """
         lost = command_v is None
         self.command_lost = lost
         if lost:
@@ -197,26 +218,15 @@ class PlantEmulator:
                 x, v, p1, p2, True, False, p1 * self._a1 - p2 * self._a2, temp,
                 nan, nan, nan, self.last_landing_mps, self.laser.update(time, period, x),
                 self.command_lost)
-        if self._linear:
-            out = plant.update(time - period, period, command_v)
-            x, v, p1, p2 = out.lift_m, out.velocity_mps, out.p1_pa, out.p2_pa
-            seated, full_open = out.seated, out.full_open
-            top, seat, landing = out.full_lift_time_s, out.seat_time_s, out.landing_velocity_mps
-        else:  # the state and events as lists, without the plant's own output record
-            y, mode, ev = plant.advance(time - period, period, command_v)
-            x, v, p1, p2, _ = y
-            if mode:  # at rest on a stop: MODE_SEAT 1 (x = 0) or MODE_TOP 2 (x = max lift)
-                v = 0.0
-                seated = mode == 1
-                full_open = not seated
-            else:
-                seated = x <= 0.0
-                full_open = x >= self._max_lift_m
-            seat, landing, top = ev[0], ev[1], ev[2]
+        if not self._linear:
+            return self._step(temp, lost)
+        out = plant.update(time - period, period, command_v)
+        landing = out.landing_velocity_mps
         if landing == landing:  # not nan: an impact in this sample
             self.last_landing_mps = abs(landing)
-        # an ideal laser (Table 1's default) reads the lift itself
+        x = out.lift_m
         laser = x if self._ideal_laser else self.laser.update(time, period, x)
         return _new(EmulatorOutput, (
-            x, v, p1, p2, seated, full_open, p1 * self._a1 - p2 * self._a2, temp, top, seat,
-            landing, self.last_landing_mps, laser, lost))
+            x, out.velocity_mps, out.p1_pa, out.p2_pa, out.seated, out.full_open,
+            out.p1_pa * self._a1 - out.p2_pa * self._a2, temp, out.full_lift_time_s,
+            out.seat_time_s, landing, self.last_landing_mps, laser, lost))
