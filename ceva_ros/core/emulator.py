@@ -144,7 +144,7 @@ class PlantEmulator:
             self._fast = self._step(self.oil_temp_c0, False)
 
     def _step(self, temp: float, lost: bool) -> tuple:
-        """What a nonlinear sample of :meth:`update` needs: plant, constants, temperature."""
+        """Return what a nonlinear sample of :meth:`update` needs (plant, oil, laser, ...)."""
         plant = self.plant
         return (plant, plant.advance, self._max_lift_m, self._a1, self._a2, temp,
                 None if self._ideal_laser else self.laser.update, lost)
