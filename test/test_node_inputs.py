@@ -115,6 +115,39 @@ def test_ahead_of_the_lockstep_clock_is_refused_too(make_node, name, key):
     assert inp.accepted == 2 and inp.refused == {'ahead of clock': 1} and inp.sample == 1
 
 
+def test_a_process_started_plainly_into_a_running_lockstep_graph_is_told_how_to_join(make_node):
+    """
+    Inputs stamped far ahead of a group that just started: the stall fault says to join.
+
+    A lockstep graph runs at sample 30,000 and a process restarted without
+    ``start_sample:=-1`` runs its first sample (0), then waits for its inputs of 0 that never
+    come: what comes is refused as ahead of its clock. Its ``lockstep_stalled`` names the stamp
+    and the parameter that joins; a stall without such inputs says nothing of it, and the
+    fault clears when the sample runs.
+    """
+    node = make_node('open_detector', lockstep=True, start_at_s=0.0)
+    node.group.start()
+    assert node.group.next_sample() == 1  # the first sample ran at once, the next waits
+    for key in inputs_of('open_detector'):
+        node.inputs[key]._on_dds(good_bytes(key, 30_000))
+    assert node.inputs['valve_state'].refused == {'ahead of clock': 1}
+    node.check_stall()
+    assert 'lockstep_stalled' not in node.faults.active  # not yet: 5 s of waiting
+    node._stall_since -= 10 * 10 ** 9  # as if it had waited 10 s (no sleep)
+    node.check_stall()
+    text = node.faults.active['lockstep_stalled']
+    assert text.startswith('sample 1 has waited more than 5 s for ')
+    assert 'stamped at sample 30000' in text and 'start_sample:=-1' in text, text
+    node.tick_steady_ns = time.monotonic_ns()  # a plain stall: refused before its last tick
+    node.check_stall()
+    assert 'start_sample' not in node.faults.active['lockstep_stalled']
+    for key in inputs_of('open_detector'):
+        node.inputs[key]._on_dds(good_bytes(key, 0))
+    assert node.group.next_sample() == 2  # sample 1 ran
+    node.check_stall()
+    assert 'lockstep_stalled' not in node.faults.active
+
+
 _names = st.lists(st.text(max_size=12), max_size=12)
 _floats = st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), max_size=12)
 

@@ -461,8 +461,17 @@ class CevaNode(Node):
             return
         missing = self.group.missing_inputs(self, k)
         if missing and now - self._stall_since >= LOCKSTEP_STALL_S * 1e9:
-            self.set_fault('lockstep_stalled', f'sample {k} has waited more than '
-                           f'{LOCKSTEP_STALL_S:g} s for {", ".join(missing)}')
+            text = (f'sample {k} has waited more than {LOCKSTEP_STALL_S:g} s for '
+                    f'{", ".join(missing)}')
+            since = self.tick_steady_ns or 0  # refused while this sample waits
+            ahead = [i for i in self.inputs.values() if not i.ready(k) and
+                     i.ahead_sample is not None and i.ahead_sample > k and i.ahead_ns >= since]
+            if ahead:  # a process started plainly into a lockstep graph that runs already
+                i = max(ahead, key=lambda i: i.ahead_sample)
+                text += (f'; {i.topic.name} comes stamped at sample {i.ahead_sample}, refused as '
+                         'ahead of this group: a lockstep graph runs already, start this '
+                         'process with start_sample:=-1 to join it')
+            self.set_fault('lockstep_stalled', text)
         elif not missing:
             self.clear_fault('lockstep_stalled')
 

@@ -107,6 +107,10 @@ class Input:
         self.received_tick = 0
         self.required = required
         self.refused: Dict[str, int] = {}
+        #: the stamp (sample index) of the newest message refused as ahead of the clock, and
+        #: when (steady ns)
+        self.ahead_sample: Optional[int] = None
+        self.ahead_ns = 0
         self.accepted = 0
         self.late = 0
         #: Cross-process: one-hop latencies (ns) since the last diagnostics window, of the run.
@@ -223,7 +227,13 @@ class Input:
                 self.latency_hist.add(lat)
                 if len(self.latency_ns) < 20_000:
                     self.latency_ns.append(lat)
-            node.check_stamp(k, ns)
+            try:
+                node.check_stamp(k, ns)
+            except InputRefused as exc:
+                if exc.args == ('ahead of clock',):  # (lockstep: a graph that runs already?)
+                    self.ahead_sample = max(k, self.ahead_sample or k)
+                    self.ahead_ns = node._steady_ns()
+                raise
             value = self.parse(decoded)
         except InputRefused as exc:
             self.refuse(str(exc))
