@@ -7,6 +7,7 @@ publisher on a 1 kHz wire and a second node with the same name raise faults on /
 that clear when the other one is gone.
 """
 
+import re
 import subprocess
 import sys
 
@@ -66,8 +67,8 @@ def test_a_second_lockstep_graph_makes_the_run_fail_naming_it(context, other_gra
             g.run()
     text = str(exc.value)
     assert 'another graph in ROS domain' in text
-    if other == ours:
-        assert f'{ours}/servo/command has 2 publishers' in text
+    if other == ours:  # the wires the other graph shares, as many as discovery showed yet
+        assert re.search(f'{ours}/[a-z_/]+ has 2 publishers', text), text
     else:  # another namespace: only /clock is shared
         assert '/clock has 2 publishers' in text
 

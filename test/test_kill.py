@@ -18,6 +18,7 @@ restarting the others.
 """
 
 import math
+import re
 import time
 import warnings
 
@@ -136,16 +137,36 @@ def restarted_whole(g, node):
     return f'the loop is not whole: { {n: faults_of(g, n) for n in g.bench_nodes} }'
 
 
-def rejoin(g, node, attempts=3):
+def silent(g, skip=()):
+    """
+    Return the processes to start again for the inputs still lost (their first nodes).
+
+    A producer that two or more readers name in their lost-input faults is the one that went
+    silent (its writers reach nobody); otherwise each reader that loses an input is the deaf
+    one. Groups in ``skip`` are left out.
+    """
+    lost = {n: faults_of(g, n) for n in g.bench_nodes
+            if '_lost' in faults_of(g, n) and g.group_of(n) not in skip}
+    named = {}
+    for reader, text in lost.items():
+        for producer in re.findall(r'_lost: no \S+ from (\w+)', text):
+            named.setdefault(producer, set()).add(reader)
+    mute = {g.group_of(p)[0] for p, readers in named.items() if len(readers) >= 2
+            and g.group_of(p) not in skip}
+    return mute or {g.group_of(n)[0] for n in lost}
+
+
+def rejoin(g, node, attempts=3, rounds=2):
     """
     Start ``node``'s group again and check that the loop is whole, without restarting others.
 
     Fast DDS 2.14's shared memory sometimes never delivers a running writer's data to a
-    process restarted after SIGKILL, or the restarted writer's data to a running reader (see
-    docs/faults.md): the nodes then report those inputs lost, and the group is killed and
-    started once more, up to ``attempts`` starts in all. Should a running reader still hear
-    nothing from it, that reader's process is restarted once too, with a warning naming it
-    (the same defect, on the reader's side); the loop must then be whole.
+    process restarted after SIGKILL, or the restarted writer's data to a running reader, or a
+    running writer's data to anyone once a reader of it was killed (see docs/faults.md): the
+    nodes then report those inputs lost, and the group is killed and started once more, up to
+    ``attempts`` starts in all. Should inputs still be lost, the processes behind them (a
+    producer several readers lose, else each reader that loses one) are started again too, with
+    a warning naming them, for up to ``rounds`` rounds; the loop must then be whole.
     """
     for attempt in range(1, attempts + 1):
         reason = restarted_whole(g, node)
@@ -154,15 +175,17 @@ def rejoin(g, node, attempts=3):
         print(f'{node} started again ({attempt} of {attempts}): {reason}')
         if attempt < attempts:
             g.kill(node)
-    deaf = {g.group_of(n)[0] for n in g.bench_nodes
-            if '_lost' in faults_of(g, n) and n not in g.group_of(node)}
-    assert deaf, f'{node} started again {attempts} times: {reason}'
-    warnings.warn(f'{node} started again {attempts} times, {sorted(deaf)} still lose inputs '
-                  f'({reason}): restarting those too (docs/faults.md)')
-    for n in sorted(deaf):
-        g.kill(n)
-        reason = restarted_whole(g, n)
-        assert reason is None, f'{node} started again, then {n} too: {reason}'
+    for _ in range(rounds):
+        targets = silent(g, skip=(g.group_of(node),)) or silent(g)
+        assert targets, f'{node} started again {attempts} times: {reason}'
+        warnings.warn(f'{node} started again {attempts} times, inputs still lost ({reason}): '
+                      f'restarting {sorted(targets)} too (docs/faults.md)')
+        for n in sorted(targets):
+            g.kill(n)
+            reason = restarted_whole(g, n)
+        if reason is None:
+            return
+    raise AssertionError(f'{node} started again, then {sorted(targets)} too: {reason}')
 
 
 def check_kill(g, node):
