@@ -214,6 +214,18 @@ def _progress(label: str, cpu_pids, state):
     return progress
 
 
+def _node_process(g, external) -> dict:
+    """Node -> the label of its process (as :func:`_pids` names the processes)."""
+    node_proc = {}
+    for g_nodes in g.layout:
+        label = group_name(g_nodes) + (' (harness)' if g.in_process else '')
+        for x in g_nodes:
+            node_proc[x] = label
+    for x in external:
+        node_proc[x] = f'{x} (external)'
+    return node_proc
+
+
 def _pids(g):
     """Process label -> PID of every process of the run (the harness itself too)."""
     pids = {}
@@ -251,13 +263,7 @@ def realtime(name: str, duration: float, watch, sched, ts: float = 1e-3) -> dict
         log.wait(lambda: all(log.ticks(x) >= n for x in names), 5.0)
         cpu_wall = state['t1'] - state['t0'] if state.get('t1') else 0.0
         procs = {}
-        node_proc = {}
-        for g_nodes in g.layout:
-            label = group_name(g_nodes) + (' (harness)' if g.in_process else '')
-            for x in g_nodes:
-                node_proc[x] = label
-        for x in external:
-            node_proc[x] = f'{x} (external)'
+        node_proc = _node_process(g, external)
         for label, pid in pids.items():
             cpu = None
             if state.get('cpu1') and cpu_wall > 0:
@@ -306,16 +312,11 @@ def lockstep(name: str, samples: int, watch) -> dict:
         g.stop()
     procs = {}
     n = samples - state.get('done0', 0)
-    nodes = {label: [] for label in pids}
-    for g_nodes in g.layout:
-        label = group_name(g_nodes) + (' (harness)' if g.in_process else '')
-        nodes.setdefault(label, []).extend(g_nodes)
-    for x in external:
-        nodes.setdefault(f'{x} (external)', []).append(x)
+    node_proc = _node_process(g, external)
     if state.get('cpu1') and n > 0:  # from the first progress call to the last
         for label in pids:
             procs[label] = {
-                'nodes': nodes.get(label, []),
+                'nodes': [x for x, lab in node_proc.items() if lab == label],
                 'cpu_us_per_sample': 1e6 * (state['cpu1'][label] - state['cpu0'][label]) / n,
                 'switches_per_sample': (state['ctx1'][label] - state['ctx0'][label]) / n}
     return {'label': name, 'samples': samples, 'wall_s': wall, 'samples_per_s': samples / wall,

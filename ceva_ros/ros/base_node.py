@@ -465,7 +465,7 @@ class CevaNode(Node):
                     f'{", ".join(missing)}')
             since = self.tick_steady_ns or 0  # refused while this sample waits
             ahead = [i for i in self.inputs.values() if not i.ready(k) and
-                     i.ahead_sample is not None and i.ahead_sample > k and i.ahead_ns >= since]
+                     i.ahead_sample is not None and i.ahead_ns >= since]
             if ahead:  # a process started plainly into a lockstep graph that runs already
                 i = max(ahead, key=lambda i: i.ahead_sample)
                 text += (f'; {i.topic.name} comes stamped at sample {i.ahead_sample}, refused as '

@@ -227,16 +227,14 @@ class Input:
                 self.latency_hist.add(lat)
                 if len(self.latency_ns) < 20_000:
                     self.latency_ns.append(lat)
-            try:
-                node.check_stamp(k, ns)
-            except InputRefused as exc:
-                if exc.args == ('ahead of clock',):  # (lockstep: a graph that runs already?)
-                    self.ahead_sample = max(k, self.ahead_sample or k)
-                    self.ahead_ns = node._steady_ns()
-                raise
+            node.check_stamp(k, ns)
             value = self.parse(decoded)
         except InputRefused as exc:
-            self.refuse(str(exc))
+            reason = str(exc)
+            if reason == 'ahead of clock':  # (lockstep: a graph that runs already?)
+                self.ahead_sample = max(k, self.ahead_sample or k)
+                self.ahead_ns = node._steady_ns()
+            self.refuse(reason)
             return
         except Exception as exc:  # a malformed message never crashes the node
             self.refuse(f'unusable ({type(exc).__name__})')
