@@ -174,7 +174,7 @@ def loop_vs_plant_processes(args):
 
     One process's figure depends on how that interpreter happened to lay out its objects and
     on the machine's phase while it ran (the ratio of one run of 11 pairs lands anywhere
-    between about 20 and 26 % on this VM); the median of the pairs of several processes is
+    between about 18 and 26 % on this VM); the median of the pairs of several processes is
     the figure to judge.
     """
     ratios, per_process, loops, plants = [], [], [], []
