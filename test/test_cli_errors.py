@@ -407,48 +407,49 @@ REPORT = {'scenario': {}, 'cycles': [], 'summary': {'samples': 10}, 'timing': {}
 
 
 @pytest.fixture
-def fake_graph(monkeypatch):
-    """Run ``ceva-bench run`` with the real recorder process and a stub graph."""
+def fake_graph(monkeypatch, tmp_path):
+    """Run ``ceva-bench run`` with a stub graph that writes its bag with the real writer."""
     import ceva_ros.harness as harness
-    from ceva_ros.recording import process
-    started = []
-    real_start = process.RecorderProcess.start
+    from ceva_ros.recording.runbag import write_run_bag
+    from ceva_ros.ros.samplelog import LogReader
+    behaviour = {'full': False}
 
-    def start(self, *a, **k):
-        started.append(self)
-        return real_start(self, *a, **k)
-    monkeypatch.setattr(process.RecorderProcess, 'start', start)
-    behaviour = {'kill': False}
-
-    def run_graph(*_a, **_k):
-        if behaviour['kill']:
-            started[0].proc.kill()
-            started[0].proc.wait()
-        return dict(REPORT)
+    def run_graph(*_a, record=None, **_k):
+        report = dict(REPORT)
+        if record is not None:
+            try:
+                if behaviour['full']:
+                    raise OSError(28, 'No space left on device')
+                counts = write_run_bag(record, LogReader(str(tmp_path / 'no_logs')), '/ceva')
+                report['bag'] = {'path': record, 'messages': sum(counts.values()),
+                                 'topics': len(counts)}
+            except OSError as exc:
+                report['bag'] = {'path': record, 'error': str(exc)}
+        return report
     monkeypatch.setattr(harness, 'run_graph', run_graph, raising=False)
     return behaviour
 
 
-def test_run_record_fails_when_the_recorder_died(tmp_path, capfd, fake_graph):
-    fake_graph['kill'] = True
+def test_run_record_fails_in_one_line_when_the_bag_cannot_be_written(tmp_path, capfd,
+                                                                     fake_graph):
+    fake_graph['full'] = True
     bag, report = tmp_path / 'bag', tmp_path / 'report.json'
     rc, _, err = call(['run', '--cycles', '3', '--record', str(bag), '--report', str(report)],
                       capfd)
     assert rc == 1, err
     assert 'Traceback' not in err
-    died = [ln for ln in err.splitlines() if 'recorder died' in ln]
-    assert len(died) == 1, err
-    assert str(bag) in died[0] and 'SIGKILL' in died[0] and 'during the run' in died[0]
+    lines = [ln for ln in err.splitlines() if 'No space left on device' in ln]
+    assert len(lines) == 1, err
+    assert lines[0].startswith('ceva-bench run: --record') and str(bag) in lines[0]
     assert report.is_file()  # the results are not lost
-    assert inspect_bag(bag).verdict in ('unclosed', 'empty')  # killed before its first flush
 
 
-def test_run_record_succeeds_with_a_live_recorder(tmp_path, capfd, fake_graph):
+def test_run_record_writes_a_closed_bag(tmp_path, capfd, fake_graph):
     bag = tmp_path / 'bag'
     rc, _, err = call(['run', '--cycles', '3', '--record', str(bag)], capfd)
     assert rc == 0, err
     assert f'recorded {bag}' in err
-    assert (bag / 'metadata.yaml').is_file()  # closed (the stub graph published nothing)
+    assert (bag / 'metadata.yaml').is_file()  # closed (the stub graph recorded nothing)
     assert inspect_bag(bag).verdict in ('ok', 'empty')
 
 

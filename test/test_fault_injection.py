@@ -157,7 +157,8 @@ def test_a_crash_in_the_scenario_kills_and_restarts_the_process(tmp_path):
     path.write_text('- {fault: crash, target: damping_identifier, start_s: 0.3, '
                     'duration_s: 0.3}\n')
     sc = Scenario(oil_temp_c=40.0, cycles=10, controller='open-loop')
-    with Graph(sc, 'realtime', 'each', namespace='/fc', faults_file=str(path)) as g:
+    with Graph(sc, 'realtime', 'each', namespace='/fc', faults_file=str(path),
+               watch=('b_hat',)) as g:
         g.run()
         assert [c[3] for c in g.crashes] == ['back']
         ks = sorted(g.collector.raw['b_hat'])

@@ -256,8 +256,10 @@ def test_a_killed_process_never_leaves_the_valve_open_and_rejoins(layout, nodes)
     # a plain Ts timer in every process (no spin-wait before a sample): six processes and the
     # harness on two cores leave each its share, and this test is about kills, not jitter
     params = {'samples': 0, 'spin_margin_s': 0.0}
+    # a live observer of the valve and its command (the kills lose the killed process's
+    # unwritten record; the test judges what the wires carried)
     with Graph(sc, 'realtime', layout, namespace=f'/kill_{layout}',
-               scheduler_params=params) as g:
+               scheduler_params=params, watch=('valve_state', 'servo_command')) as g:
         g.release_groups()
         for node in nodes:
             check_kill(g, node)

@@ -105,7 +105,6 @@ def run(args) -> int:
         domain = 1 + os.getpid() % 100
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    from ceva_ros.harness import run_graph
     settle = args.settle if args.settle is not None else args.cycles // 3
     from ceva_ros.nodes.registry import parse_layout
     groups = 'one' if args.single_process else args.groups
@@ -126,32 +125,31 @@ def run(args) -> int:
     print(f'ceva-bench run: {args.mode}, processes: {procs}{ext}, '
           f'ROS_DOMAIN_ID={domain}, discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}',
           file=sys.stderr)
-    recorder = None
     if args.record:
-        from ceva_ros.recording.bagio import BagError
-        from ceva_ros.recording.process import RecorderProcess
+        from ceva_ros.recording.bagio import BagError, prepare_output
         try:
-            recorder = RecorderProcess(args.record).start()
-        except (BagError, RuntimeError) as exc:
+            prepare_output(args.record)
+        except BagError as exc:
             print(f'ceva-bench run: --record {args.record}: {exc}', file=sys.stderr)
-            return 1
+            return 2
+    from ceva_ros import harness
 
     def progress(done, total):
         print(f'  {done}/{total} samples', file=sys.stderr)
     try:
-        report = run_graph(sc, args.mode, groups,
-                           external=dict.fromkeys(args.external), faults_file=args.faults,
-                           discovery_timeout_s=120.0 if args.external else 30.0,
-                           extra_subscribers=1 if recorder is not None else 0,
-                           namespace=args.namespace, domain_id=domain, settle=settle,
-                           progress=progress, log=lambda t: print(t, file=sys.stderr))
+        report = harness.run_graph(
+            sc, args.mode, groups, record=args.record, external=dict.fromkeys(args.external),
+            faults_file=args.faults, discovery_timeout_s=120.0 if args.external else 30.0,
+            namespace=args.namespace, domain_id=domain, settle=settle, progress=progress,
+            log=lambda t: print(t, file=sys.stderr))
     except (RuntimeError, TimeoutError, ValueError) as exc:
         print(f'ceva-bench run: {exc}', file=sys.stderr)
         return 1
-    finally:
-        record_problem = recorder.finish() if recorder is not None else None
-        if recorder is not None and record_problem is None:
-            print(f'recorded {args.record}', file=sys.stderr)
+    bag = report.get('bag', {})
+    record_problem = bag.get('error')
+    if args.record and record_problem is None:
+        print(f'recorded {args.record}: {bag.get("messages", 0)} messages on '
+              f'{bag.get("topics", 0)} topics', file=sys.stderr)
     print_report(report)
     if args.mode == 'realtime':
         s = report['summary']
@@ -172,5 +170,12 @@ def run(args) -> int:
         print(f'wrote {args.report}', file=sys.stderr)
     if record_problem is not None:
         print(f'ceva-bench run: --record {args.record}: {record_problem}', file=sys.stderr)
+        return 1
+    lost = {key: n for key, n in report['summary'].get('missing_samples', {}).items() if n}
+    if args.mode == 'lockstep' and lost:
+        print('ceva-bench run: error: lockstep lost samples on '
+              + ', '.join(f'{key} ({n})' for key, n in sorted(lost.items()))
+              + ': a lockstep run delivers every sample, so this run is no result',
+              file=sys.stderr)
         return 1
     return 0

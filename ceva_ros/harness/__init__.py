@@ -22,6 +22,8 @@ cycles, the JSON report).
 """
 
 import os
+import shutil
+import tempfile
 import time
 from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
@@ -77,7 +79,7 @@ class Graph:
                  external: Optional[Dict[str, Optional[Sequence[str]]]] = None,
                  replace: Optional[Dict[str, Callable[..., Any]]] = None,
                  in_process: Optional[bool] = None, discovery_timeout_s: float = 30.0,
-                 log=None, latency: bool = False, extra_subscribers: int = 0, watch=WATCHED,
+                 log=None, latency: bool = False, extra_subscribers: int = 0, watch=None,
                  scheduler_params: Optional[Dict[str, Any]] = None,
                  single_process: Optional[bool] = None,
                  prefixes: Optional[Dict[str, Sequence[str]]] = None,
@@ -109,7 +111,11 @@ class Graph:
         self.discovery_timeout_s = discovery_timeout_s
         self.latency = latency
         self.extra_subscribers = extra_subscribers
-        self.watch = tuple(watch)
+        #: signals an extra DDS observer in this process takes live (tests of kills, the
+        #: benchmark's light-observer column); None: only the signals no group records (what
+        #: an external node alone produces). The report comes from the groups' sample logs.
+        self.observe = watch is not None
+        self.watch = tuple(watch) if watch is not None else self._unrecorded()
         self.log = log or (lambda text: None)
         self.reference = reference_for(scenario)
         self.params = node_params(scenario, mode, self.reference)
@@ -124,10 +130,18 @@ class Graph:
         self.nodes: list = []
         self.processes: Optional[Processes] = None
         self.collector = None
+        self.log_dir: Optional[str] = None
+        self.logs = None
         self.k0: Optional[int] = None
         self.samples_run = 0
         self.wall_s = 0.0
         self.released = False
+
+    def _unrecorded(self) -> tuple:
+        """Signals of the trace that no group's sample log holds: an external node's alone."""
+        mine = set(self.bench_nodes)
+        return tuple(key for key in WATCHED if WIRES[key].producer not in mine
+                     and not any(c in mine for c in WIRES[key].consumers))
 
     def _faults(self, path: str) -> None:
         """Check a scenario file of faults and give it to every node; plan its crashes."""
@@ -194,6 +208,10 @@ class Graph:
         self.executor = EventsExecutor(context=self.context)
         n = samples if samples is not None else self.samples_for_cycles(self.scenario.cycles)
         self.planned = n
+        from ceva_ros.ros.samplelog import LogReader, SampleLog
+        self.log_dir = tempfile.mkdtemp(prefix='ceva-run-')
+        self.params['*']['sample_log_dir'] = self.log_dir
+        self.logs = LogReader(self.log_dir)
         try:
             if self.in_process:
                 from ceva_ros.nodes.group import build_group
@@ -202,6 +220,7 @@ class Graph:
                 self.nodes = list(self.group.nodes)
                 for node in self.nodes:
                     self.executor.add_node(node)
+                self.group.keep_log(SampleLog(','.join(self.layout[0])))
                 self.group.start()
             others = self.layout[1:] if self.in_process else self.layout
             if others or self.external:
@@ -209,7 +228,8 @@ class Graph:
             self.collector = make_collector(
                 self.context, self.namespace, self.ts, self.lockstep,
                 self.group.bus if self.group is not None else None, self.latency,
-                self.watch, local=self._local_keys())
+                self.watch, local=self._local_keys() if self.observe else (),
+                log_time=self._log_time)
             self.executor.add_node(self.collector)
             self._wait_ready()
             if self.lockstep:  # discovery's first rounds: another graph in the domain shows
@@ -224,7 +244,7 @@ class Graph:
             raise
 
     def _local_keys(self) -> set:
-        if self.group is None:
+        if self.group is None or not self.observe:
             return set()
         return {k for k in self.watch if self.group.produces(k)}
 
@@ -397,6 +417,9 @@ class Graph:
             rclpy.try_shutdown(context=self.context)
         self.processes, self.nodes, self.group = None, [], None
         self.collector = self.executor = self.context = None
+        if self.log_dir is not None:
+            shutil.rmtree(self.log_dir, ignore_errors=True)
+            self.log_dir = None
 
     # -- running --------------------------------------------------------------------------------
     def samples_for_cycles(self, cycles: int) -> int:
@@ -416,26 +439,44 @@ class Graph:
 
     def run(self, samples: Optional[int] = None, timeout_s: Optional[float] = None,
             progress=None) -> None:
-        """Run ``samples`` samples (default: the scenario's cycles) and collect them."""
+        """
+        Run ``samples`` samples (default: the scenario's cycles) and take the groups' records.
+
+        Every group records its own wires (:mod:`ceva_ros.ros.samplelog`); the run is over
+        when every group has run its samples and written its last chunk. A group process that
+        dies meanwhile ends the run at once (RuntimeError naming it and its exit status).
+        """
         n = samples if samples is not None else self.planned
         t0 = time.monotonic()
         budget = timeout_s if timeout_s is not None else max(60.0, n * self.ts * 20.0)
         if self.group is not None and self.params['*'].get('samples', n):
             self.group.clock.extend(n)
         self.release_groups()
-        stores = [self.collector.raw[k] for k in self.watch]
-        k0 = self.k0
-        last = [0]
+        procs = len(self.layout) - (1 if self.in_process else 0)
+        last = [0, time.monotonic()]
+        dead = []
 
         def enough():
             self._crash_schedule()
-            # O(1) per signal: dicts keep insertion (= arrival) order
-            got = min((next(reversed(st)) - k0 + 1) if st else 0 for st in stores)
+            now = time.monotonic()
+            own_only = self.group is not None and not procs
+            if now - last[1] < 0.05 and not (own_only and self.group.clock.done):
+                return False
+            last[1] = now
+            self.logs.update()
+            dead[:] = self._dead()
+            if dead:
+                return True
+            got = self._progress()
             if progress is not None and got - last[0] >= 1000:
                 last[0] = got
                 progress(min(got, n), n)
-            return got >= n
-        if not self._spin(enough, budget):
+            own = self.group is None or self.group.clock.done
+            return own and got >= n
+        ok = self._spin(enough, budget)
+        if dead:
+            raise RuntimeError(f'a bench process died during the run: {"; ".join(dead)}')
+        if not ok:
             stall = ''
             if self.lockstep:
                 stall = '; ' + self._waiting_for()
@@ -443,6 +484,8 @@ class Graph:
             self._refuse_clashes()
             raise TimeoutError(f'the graph delivered too few samples in {budget:g} s'
                                f'{stall}' + (f'; {"; ".join(dead)}' if dead else ''))
+        if self.group is not None:
+            self.logs.add(self.group.sample_log)
         if progress is not None:
             progress(n, n)
         if self.lockstep:
@@ -455,6 +498,51 @@ class Graph:
         self._spin(lambda: all(len(self.collector.diag.get(name, [])) > seen[name]
                                for name in names), 3.0)
 
+    def _log_time(self) -> int:
+        """Return the log time (ns) of a low-rate message heard now: sample time in lockstep."""
+        if not self.lockstep:
+            return time.time_ns()
+        if self.logs is None:
+            return 0
+        k = (self.k0 or 0) + max(self._progress() - 1, 0)
+        return k * int(round(self.ts * 1e9))
+
+    def write_bag(self, path: str) -> Dict[str, int]:
+        """
+        Write the run's rosbag2 MCAP bag from the groups' records; return messages per topic.
+
+        Every 1 kHz wire as its producer published it, plus the ``/diagnostics`` and
+        ``faults/active`` messages heard (see :mod:`ceva_ros.recording.runbag`).
+        """
+        from ceva_ros.recording.runbag import write_run_bag
+        extra = []
+        for name, msgs in self.collector.low_rate.items():
+            key = 'diagnostics' if name == '/diagnostics' else 'faults_active'
+            extra.append((name, topics.topic(key), list(msgs)))
+        return write_run_bag(path, self.logs, self.namespace, extra)
+
+    def _progress(self) -> int:
+        """Return how many samples from the first every wire of the groups has recorded."""
+        ts_ns = int(round(self.ts * 1e9))
+        k0 = self.k0 or 0
+        outputs = self.logs.outputs
+        mine = set(self.bench_nodes)
+        in_proc = self.group
+        got = None
+        for key in WATCHED:
+            if WIRES[key].producer not in mine:
+                continue
+            if in_proc is not None and in_proc.produces(key):
+                n = in_proc.clock.ticks
+            else:
+                items = outputs.get(key)
+                if not items:
+                    return 0
+                sec, nsec = items[-1][0], items[-1][1]
+                n = (sec * 1_000_000_000 + nsec + ts_ns // 2) // ts_ns - k0 + 1
+            got = n if got is None else min(got, n)
+        return got or 0
+
     def _waiting_for(self) -> str:
         """Lockstep stall: what the groups wait for (from their /diagnostics)."""
         parts = []
@@ -464,12 +552,19 @@ class Graph:
         return '; '.join(parts) or 'no group reports what it waits for'
 
     # -- results --------------------------------------------------------------------------------
+    def data(self) -> Dict[str, Dict[int, tuple]]:
+        """
+        Every signal of the run by sample index: ``(position, velocity, effort)`` tuples.
+
+        From the groups' sample logs (what each producer published; a signal of an external
+        node from what a group took of it) and the live observer (``watch=``).
+        """
+        return _report.merge(self.logs, self.collector.data if self.observe or self.watch
+                             else {}, self.ts)
+
     def trace(self) -> Dict[str, Any]:
-        """Return the collected samples in the offline bench's format, see :mod:`.report`."""
-        missing = [k for k in _report.TRACE_SIGNALS if k not in self.watch]
-        if missing:
-            raise ValueError(f'parameter watch: the trace needs {", ".join(missing)}')
-        return _report.trace(self.collector.data, self.k0 or 0, self.samples_run, self.ts)
+        """Return the recorded samples in the offline bench's format, see :mod:`.report`."""
+        return _report.trace(self.data(), self.k0 or 0, self.samples_run, self.ts)
 
     def cycles(self) -> List[Dict[str, Any]]:
         """Per-cycle results, computed as the offline bench computes them."""
@@ -490,13 +585,28 @@ class Graph:
                               settle, run)
 
 
-def run_graph(scenario: Scenario, mode: str = 'lockstep', groups='one', **kwargs):
-    """Start the graph, run the scenario's cycles, stop it, and return the report."""
+def run_graph(scenario: Scenario, mode: str = 'lockstep', groups='one', record=None,
+              **kwargs):
+    """
+    Start the graph, run the scenario's cycles, stop it, and return the report.
+
+    ``record``: a bag directory to write the run's bag to (from the groups' records, after the
+    run); the report's ``bag`` then says what was written, or the ``error`` that kept it from
+    being written (the report is returned all the same).
+    """
     settle = kwargs.pop('settle', 0)
     progress = kwargs.pop('progress', None)
     with Graph(scenario, mode, groups, **kwargs) as g:
         g.run(progress=progress)
-        return g.report(settle)
+        report = g.report(settle)
+        if record is not None:
+            try:
+                counts = g.write_bag(record)
+                report['bag'] = {'path': str(record), 'messages': sum(counts.values()),
+                                 'topics': len(counts)}
+            except (OSError, RuntimeError, ValueError) as exc:
+                report['bag'] = {'path': str(record), 'error': str(exc)}
+        return report
 
 
 def layout_label(layout) -> str:

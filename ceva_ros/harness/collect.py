@@ -22,12 +22,14 @@ _CDR_STAMP = struct.Struct('<iI')
 
 
 def make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None,
-                   latency: bool = False, watch=WATCHED, local=()):
+                   latency: bool = False, watch=WATCHED, local=(), log_time=None):
     """
     Build the collector node (see the module docstring).
 
     ``bus``: the in-process group's bus; ``local``: the signals it produces (taken from the
-    bus; every other signal through DDS).
+    bus; every other signal through DDS). ``watch`` may be empty: the collector then takes
+    only the low-rate topics (``/diagnostics``, ``faults/active``), whose messages it also
+    keeps as CDR bytes with ``log_time()`` (ns) in :attr:`low_rate` for the run's bag.
     """
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node
@@ -65,10 +67,22 @@ def make_collector(context, namespace: str, ts: float, lockstep: bool, bus=None,
                 self.subs.append(self.create_subscription(
                     t.msg_type, t.name, on_raw, t.sub_qos(lockstep), raw=True))
             self._decoded: Dict[str, Dict[int, tuple]] = {}
+            #: resolved topic -> [(log time ns, CDR bytes)] of the low-rate topics
+            self.low_rate: Dict[str, list] = {'/diagnostics': []}
             self.diag_sub = self.create_subscription(
                 DiagnosticArray, '/diagnostics', self._on_diag, topics.DIAGNOSTICS_QOS)
+            t = topics.topic('faults_active')
+            faults = self.low_rate[self.resolve_topic_name(t.name)] = []
+            self.faults_sub = self.create_subscription(
+                t.msg_type, t.name, lambda data: faults.append((self._log_time(), data)),
+                t.sub_qos(lockstep), raw=True)
+
+        def _log_time(self) -> int:
+            return log_time() if log_time is not None else time.time_ns()
 
         def _on_diag(self, msg):
+            from rclpy.serialization import serialize_message
+            self.low_rate['/diagnostics'].append((self._log_time(), serialize_message(msg)))
             for st in msg.status:
                 if st.hardware_id.rstrip('/') != namespace.rstrip('/'):
                     continue

@@ -34,6 +34,42 @@ def _get(sample, key: str, name: str) -> float:
     return _R[(key, name)](sample)
 
 
+def merge(logs, observed: Dict[str, Dict[int, tuple]], ts: float) -> Dict[str, Dict[int, tuple]]:
+    """
+    Every signal by sample index, ``(position, velocity, effort)``, from the groups' sample logs.
+
+    ``logs``: a :class:`ceva_ros.ros.samplelog.LogReader` (what each group's nodes published,
+    and the raw messages each group took from other processes); a signal no group produced
+    comes from what a group took of it, then from ``observed`` (a live DDS observer's
+    :attr:`data`). A message that does not decode as its signal is left out.
+    """
+    from ceva_ros.ros.codec import JointCodec
+    ts_ns = int(round(ts * 1e9))
+    half = ts_ns // 2
+    out: Dict[str, Dict[int, tuple]] = {}
+    for key in topics.TOPICS:
+        t = topics.topic(key)
+        if t.layout is None:
+            continue
+        store: Dict[int, tuple] = {}
+        for sec, nsec, pos, vel, eff in logs.outputs.get(key, ()):
+            store[(sec * 1_000_000_000 + nsec + half) // ts_ns] = (pos, vel, eff)
+        if not store and logs.inputs.get(key):
+            codec = JointCodec(t.channels, t.layout.fields)
+            for data in logs.inputs[key]:
+                try:
+                    sec, nsec, pos, vel, eff = codec.unpack(data)
+                except Exception:  # refused or malformed: not a sample of this signal
+                    continue
+                store.setdefault((sec * 1_000_000_000 + nsec + half) // ts_ns,
+                                 (tuple(pos), tuple(vel), tuple(eff)))
+        for k, sample in observed.get(key, {}).items():
+            store.setdefault(k, sample)
+        if store:
+            out[key] = store
+    return out
+
+
 def trace(data: Dict[str, Dict[int, tuple]], k0: int, n: int, ts: float) -> Dict[str, Any]:
     """
     Return the samples ``k0 .. k0 + n - 1`` as an offline-bench trace and the plant's events.
@@ -45,6 +81,7 @@ def trace(data: Dict[str, Dict[int, tuple]], k0: int, n: int, ts: float) -> Dict
     """
     missing = dict.fromkeys(TRACE_SIGNALS, 0)
     last = dict.fromkeys(TRACE_SIGNALS)
+    data = {key: data.get(key, {}) for key in TRACE_SIGNALS}
     rows, events = [], []
     for k in range(k0, k0 + n):
         for key in TRACE_SIGNALS:

@@ -80,6 +80,9 @@ BASE_SPECS = (
     ParamSpec('faults_file', '', '1', 'a scenario file of injected faults (YAML: fault, '
               'start_s, duration_s, target, parameters; ceva_ros.core.faults.load_faults): '
               'the node applies what concerns it; empty: none', read_only=True),
+    ParamSpec('sample_log_dir', '', '1', 'group: a directory the process group records its '
+              'wires to by sample (what its nodes publish and take; the report and the bag of '
+              'a run come from these records); empty: not recorded', read_only=True),
     ParamSpec('late_tick_margin_s', 1e-3, 's', 'a tick whose period exceeds Ts by more than '
               'this counts as late', low=0.0, high=1.0),
 )
@@ -90,7 +93,8 @@ LOCKSTEP_STALL_S = 5.0
 
 #: The parameters of the process group (every member must agree).
 GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',
-                'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s')
+                'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s',
+                'sample_log_dir')
 
 #: Node-level parameters that may change at run time.
 BASE_SETTABLE = ('input_timeout_s', 'late_tick_margin_s', 'max_stamp_ahead_s', 'start_at_s')
@@ -288,12 +292,6 @@ class CevaNode(Node):
     def _steady_ns(self) -> int:
         # rclpy's STEADY_TIME clock is CLOCK_MONOTONIC: the same reading without a Time object
         return time.monotonic_ns()
-
-    def ros_now_ns(self) -> int:
-        """Return the node's ROS time in ns: simulated time in lockstep, else the system clock."""
-        if self.lockstep:
-            return self.get_clock().now().nanoseconds
-        return time.time_ns()
 
     def check_stamp(self, k: int, ns: int) -> None:
         """

@@ -41,6 +41,8 @@ class ProcessGroup:
         self.subscriptions: dict = {}
         self._polling = False
         self._start_at: Optional[float] = None
+        #: what the group's nodes publish and take, by sample (:mod:`ceva_ros.ros.samplelog`)
+        self.sample_log = None
 
     # -- building -------------------------------------------------------------------------------
     def produces(self, key: str) -> bool:
@@ -64,11 +66,16 @@ class ProcessGroup:
         entry = self.subscriptions.get(resolved)
         if entry is None:
             handlers: list = []
+            # [subscription, handlers, wire key, the sample log's list of its raw messages]
+            entry = [None, handlers, topic.key if raw else None, None]
 
-            def deliver(msg, handlers=handlers):
+            def deliver(msg, handlers=handlers, entry=entry):
                 # every input of the process gets the message before anything runs on it
                 # (a sample run in between would poll the next message into some inputs
                 # ahead of this one)
+                rec = entry[3]
+                if rec is not None:
+                    rec(msg)
                 polling, self._polling = self._polling, True
                 try:
                     for h in handlers:
@@ -76,11 +83,47 @@ class ProcessGroup:
                 finally:
                     self._polling = polling
                 self.input_arrived()
-            sub = node.create_subscription(topic.msg_type, topic.name, deliver,
-                                           topic.sub_qos(node.lockstep), raw=raw)
-            entry = self.subscriptions[resolved] = (sub, handlers)
+            entry[0] = node.create_subscription(topic.msg_type, topic.name, deliver,
+                                                topic.sub_qos(node.lockstep), raw=raw)
+            self.subscriptions[resolved] = entry
+            if self.sample_log is not None and raw:
+                entry[3] = self.sample_log.taken(topic.key).append
         entry[1].append(handler)
         return entry[0]
+
+    def keep_log(self, log) -> None:
+        """
+        Record the group's wires in ``log`` (a :class:`ceva_ros.ros.samplelog.SampleLog`).
+
+        Every output of the members appends what it publishes, every DDS subscription of the
+        process (raw) what it takes; the sample loop writes the chunks (:meth:`run_sample`).
+        """
+        self.sample_log = log
+        for node in self.nodes:
+            for key, out in node.outputs.items():
+                out.record = log.output(key).append
+        for entry in self.subscriptions.values():
+            if entry[2] is not None:
+                entry[3] = log.taken(entry[2]).append
+
+    def log_meta(self) -> dict:
+        """Return what the last chunk of the sample log says of the group's run."""
+        clock = self.clock
+        return {'members': self.member_names(), 'lockstep': self.lockstep,
+                'k0': None if clock is None else clock.k0,
+                'k': None if clock is None else clock.k,
+                'ticks': 0 if clock is None else clock.ticks,
+                'skipped': 0 if clock is None else clock.skipped}
+
+    def finish_log(self) -> None:
+        """Write the sample log's last chunk (``done``): the group has run its samples."""
+        if self.sample_log is not None:
+            self.sample_log.finish(**self.log_meta())
+
+    def close_log(self) -> None:
+        """Write what the sample log holds that is not written yet (the process stops)."""
+        if self.sample_log is not None:
+            self.sample_log.close(**self.log_meta())
 
     def member_names(self) -> List[str]:
         """Names of the member nodes."""
@@ -131,6 +174,13 @@ class ProcessGroup:
             self._make_pace()
         self.dds_inputs = [i for n in self.nodes for i in n.inputs.values() if not i.local]
         self.dds_inputs += self.pace
+        where = host.params['sample_log_dir']
+        if where and self.sample_log is None:
+            import os
+            from ceva_ros.ros.samplelog import SampleLog
+            name = ','.join(self.member_names())
+            self.keep_log(SampleLog(name, os.path.join(
+                where, f'{host.get_name()}.{os.getpid()}.samples')))
         self.clock = make_sample_clock(self)
         if self._start_at is not None:
             self.clock.set_start(self._start_at)
@@ -166,6 +216,9 @@ class ProcessGroup:
         for node in self.nodes:
             node.tick(k, steady_ns)
         self.bus.deliver()
+        log = self.sample_log
+        if log is not None:
+            log.after_sample(k)
 
     def ready(self, k: int) -> bool:
         """Lockstep: every member's inputs of ``k - 1`` have arrived (and the pace allows)."""
@@ -226,13 +279,15 @@ class ProcessGroup:
         """
         self._polling = True
         try:
-            for sub, handlers in self.subscriptions.values():
+            for sub, handlers, _key, rec in self.subscriptions.values():
                 take = sub.handle.take_message
                 msg_type, raw = sub.msg_type, sub.raw
                 while True:
                     got = take(msg_type, raw)
                     if got is None:
                         break
+                    if rec is not None:
+                        rec(got[0])
                     for h in handlers:
                         h(got[0])
         finally:

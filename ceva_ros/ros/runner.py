@@ -20,7 +20,7 @@ from rclpy.signals import SignalHandlerOptions
 
 def tune_gc() -> None:
     """
-    Keep Python's garbage collector out of the 1 kHz loop (ros-wheels.md: 155 ms stalls).
+    Keep Python's garbage collector out of the 1 kHz loop (a full collection stalls it).
 
     Everything allocated during start-up is frozen (never scanned again) and the thresholds of
     the older generations are raised, so a collection only scans the few young objects. The
@@ -144,6 +144,7 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
 
     old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     nodes = []
+    groups = []
     executor = None
     try:
         try:
@@ -185,6 +186,11 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        for g in groups:  # what the sample logs hold, before anything is torn down
+            try:
+                g.close_log()
+            except OSError as exc:
+                print(f'{prog}: error: sample log: {exc}', file=sys.stderr)
         if executor is not None:
             executor.shutdown(timeout_sec=1.0)
         for node in nodes:

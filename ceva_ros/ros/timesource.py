@@ -102,7 +102,10 @@ class SampleClock:
             self.skipped += k - self.k - 1
         self.k = k
         self.ticks += 1
-        self.group.run_sample(k, steady_ns)
+        group = self.group
+        group.run_sample(k, steady_ns)
+        if group.sample_log is not None and self.done:
+            group.finish_log()
 
 
 class RealtimeClock(SampleClock):

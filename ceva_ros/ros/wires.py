@@ -353,6 +353,8 @@ class JointOutput:
         self.publisher = node.create_publisher(self.topic.msg_type, self.topic.name,
                                                self.topic.pub_qos)
         self.published = 0
+        #: the group's sample log's append for this wire (None: not recorded)
+        self.record = None
         # DDS only while subscribed: checked at the first publish, then every 50 (an observer
         # must be matched before the samples it wants: a harness or recorder is, before a
         # run's first sample; one that joins later misses at most 50). The bound pybind method
@@ -399,6 +401,9 @@ class JointOutput:
         sec, nsec = divmod(k * self._ts_ns, NS_PER_S)
         payload = (sec, nsec, tuple(self.position), tuple(self.velocity), tuple(self.effort))
         self.published += 1
+        record = self.record
+        if record is not None:
+            record(payload)
         cbs = self._bus_subscribers.get(self.resolved)
         if cbs:
             self._bus_queue().append((cbs, k, payload, value))
