@@ -26,7 +26,10 @@ def add_parser(sub):
     p.add_argument('--rpm', type=float, default=1000.0)
     p.add_argument('--cycles', type=int, default=20)
     p.add_argument('--controller', choices=MODES, default='paper-sensorless')
-    p.add_argument('--mode', choices=('realtime', 'lockstep'), default='lockstep')
+    p.add_argument('--mode', choices=('realtime', 'lockstep', 'offline'), default='lockstep',
+                   help='lockstep (the node graph in simulated time, default), realtime (the '
+                        'node graph at 1 kHz) or offline (the same blocks in one loop without '
+                        'ROS: the cycles a lockstep run gives, in seconds)')
     p.add_argument('--groups', default='one', metavar='LAYOUT',
                    help='how the six nodes are grouped into processes: one (all in this '
                         'process, default), bench (emulated hardware | MicroAutoBox side), each '
@@ -87,6 +90,37 @@ def print_report(report, out=None) -> None:
                   f'{t["period_dev_p99_ms"]:7.3f}', file=out)
 
 
+def _write_report(report, path) -> None:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, 'w') as f:
+        json.dump(report, f, indent=2, default=float)
+    print(f'wrote {path}', file=sys.stderr)
+
+
+def _offline(args, sc, settle) -> int:
+    """``--mode offline``: the blocks in one loop, no ROS; the report a lockstep run writes."""
+    import time
+    from ceva_ros.core.bench import Bench
+    from ceva_ros.harness.report import offline_report
+    faults = None
+    if args.faults:
+        from ceva_ros.core.faults import load_faults
+        try:
+            faults = load_faults(args.faults)
+        except (ValueError, OSError) as exc:
+            print(f'ceva-bench run: --faults {args.faults}: {exc}', file=sys.stderr)
+            return 2
+    print(f'ceva-bench run: offline (no ROS), {sc.cycles} cycles', file=sys.stderr)
+    t0 = time.monotonic()
+    bench = Bench(sc, faults=faults)
+    bench.run(lambda done, total: print(f'  {done}/{total} samples', file=sys.stderr))
+    report = offline_report(bench, settle, time.monotonic() - t0)
+    print_report(report)
+    if args.report:
+        _write_report(report, args.report)
+    return 0
+
+
 def run(args) -> int:
     """Run the scenario on the node graph."""
     from ceva_ros.commands import checks
@@ -99,13 +133,20 @@ def run(args) -> int:
         return 2
     try:  # names, numbers and output paths, before anything starts
         domain = checks.run_arguments(args)
+        if args.mode == 'offline':
+            for opt, given in (('--record', args.record), ('--external', args.external)):
+                if given:
+                    raise checks.UsageError(f'{opt}: an offline run has no ROS topics (use '
+                                            '--mode lockstep)')
     except checks.ArgumentRefused as exc:
         return checks.refuse('ceva-bench run', exc)
+    settle = args.settle if args.settle is not None else args.cycles // 3
+    if args.mode == 'offline':
+        return _offline(args, sc, settle)
     if domain is None:
         domain = 1 + os.getpid() % 100
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    settle = args.settle if args.settle is not None else args.cycles // 3
     from ceva_ros.nodes.registry import parse_layout
     groups = 'one' if args.single_process else args.groups
     try:
@@ -125,13 +166,6 @@ def run(args) -> int:
     print(f'ceva-bench run: {args.mode}, processes: {procs}{ext}, '
           f'ROS_DOMAIN_ID={domain}, discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}',
           file=sys.stderr)
-    if args.record:
-        from ceva_ros.recording.bagio import BagError, prepare_output
-        try:
-            prepare_output(args.record)
-        except BagError as exc:
-            print(f'ceva-bench run: --record {args.record}: {exc}', file=sys.stderr)
-            return 2
     from ceva_ros import harness
 
     def progress(done, total):
@@ -164,10 +198,7 @@ def run(args) -> int:
                   f'machine, so the per-cycle results may differ from lockstep{hint}',
                   file=sys.stderr)
     if args.report:
-        os.makedirs(os.path.dirname(os.path.abspath(args.report)), exist_ok=True)
-        with open(args.report, 'w') as f:
-            json.dump(report, f, indent=2, default=float)
-        print(f'wrote {args.report}', file=sys.stderr)
+        _write_report(report, args.report)
     if record_problem is not None:
         print(f'ceva-bench run: --record {args.record}: {record_problem}', file=sys.stderr)
         return 1

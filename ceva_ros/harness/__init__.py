@@ -42,9 +42,10 @@ __all__ = ['config_dir', 'Graph', 'node_params', 'ros_env', 'run_graph', 'WATCHE
 #: Real time: the groups start this long after their release (s), on one sample.
 START_DELAY_S = 0.5
 
-#: Lockstep: before the release, this long (s) for another graph of the domain to show up in
-#: discovery (a lockstep run that shares its names with another is refused).
-CLASH_SETTLE_S = 1.0
+#: Lockstep: before the release, this long (s) after this process joined the domain for another
+#: graph of the domain to show up in discovery (a lockstep run that shares its names with
+#: another is refused; the run is checked again when it ends).
+CLASH_SETTLE_S = 0.5
 
 
 def node_params(scenario: Scenario, mode: str, reference=None) -> Dict[str, Dict[str, Any]]:
@@ -117,6 +118,8 @@ class Graph:
         self.observe = watch is not None
         self.watch = tuple(watch) if watch is not None else self._unrecorded()
         self.log = log or (lambda text: None)
+        self._t0 = time.monotonic()
+        self._phase('the 40 degC reference (compiles the plant kernels on a cold cache)')
         self.reference = reference_for(scenario)
         self.params = node_params(scenario, mode, self.reference)
         self.params['*'].update(scheduler_params or {})
@@ -136,6 +139,10 @@ class Graph:
         self.samples_run = 0
         self.wall_s = 0.0
         self.released = False
+
+    def _phase(self, what: str) -> None:
+        """Say which start-up phase begins (and how long the start has taken so far)."""
+        self.log(f'  [{time.monotonic() - self._t0:5.1f} s] {what}')
 
     def _unrecorded(self) -> tuple:
         """Signals of the trace that no group's sample log holds: an external node's alone."""
@@ -206,6 +213,7 @@ class Graph:
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.executor = EventsExecutor(context=self.context)
+        self._joined = time.monotonic()  # (the process's participant: with its first node)
         n = samples if samples is not None else self.samples_for_cycles(self.scenario.cycles)
         self.planned = n
         from ceva_ros.ros.samplelog import LogReader, SampleLog
@@ -221,9 +229,11 @@ class Graph:
                 for node in self.nodes:
                     self.executor.add_node(node)
                 self.group.keep_log(SampleLog(','.join(self.layout[0])))
+                self._phase('building the in-process group')
                 self.group.start()
             others = self.layout[1:] if self.in_process else self.layout
             if others or self.external:
+                self._phase(f'starting {len(others) + len(self.external)} process(es)')
                 self._start_processes(others, n)
             self.collector = make_collector(
                 self.context, self.namespace, self.ts, self.lockstep,
@@ -231,10 +241,14 @@ class Graph:
                 self.watch, local=self._local_keys() if self.observe else (),
                 log_time=self._log_time)
             self.executor.add_node(self.collector)
+            self._phase('matching (discovery)')
             self._wait_ready()
+            self._phase('ready')
             if self.lockstep:  # discovery's first rounds: another graph in the domain shows
                 from ceva_ros.ros.timesource import spin_until
-                spin_until(self.executor, lambda: bool(self.clashes()), CLASH_SETTLE_S)
+                left = CLASH_SETTLE_S - (time.monotonic() - self._joined)
+                if left > 0:
+                    spin_until(self.executor, lambda: bool(self.clashes()), left)
             self._refuse_clashes()
             if self.group is not None and not self.lockstep:
                 from ceva_ros.ros.runner import tune_gc
@@ -407,6 +421,7 @@ class Graph:
         """Stop every process and node."""
         import rclpy
         if self.processes is not None:
+            self._phase('stopping the processes')
             self.processes.stop()
         if self.executor is not None:
             self.executor.shutdown(timeout_sec=1.0)
@@ -492,11 +507,22 @@ class Graph:
             self._refuse_clashes()  # a lockstep run shared with another graph is no result
         self.samples_run = n
         self.wall_s = time.monotonic() - t0
-        # one more diagnostics period of every node
+        self._phase(f'ran {n} samples in {self.wall_s:.2f} s')
+        # every node's last diagnostics window, from its group's last record (or, for a group
+        # that wrote none: a process restarted to run until stopped, one more period)
+        finals = [m for m in self.logs.done.values()]
+        if self.group is not None:
+            finals.append(self.group.log_meta())
         names = {fqn(self.namespace, name) for name in self.bench_nodes}
+        for meta in finals:
+            for name, values in meta.get('diagnostics', {}).items():
+                if name in names:
+                    self.collector.diag.setdefault(name, []).append(values)
+                    names.discard(name)
         seen = {name: len(self.collector.diag.get(name, [])) for name in names}
-        self._spin(lambda: all(len(self.collector.diag.get(name, [])) > seen[name]
-                               for name in names), 3.0)
+        if names:
+            self._spin(lambda: all(len(self.collector.diag.get(name, [])) > seen[name]
+                                   for name in names), 3.0)
 
     def _log_time(self) -> int:
         """Return the log time (ns) of a low-rate message heard now: sample time in lockstep."""

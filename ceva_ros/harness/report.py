@@ -196,3 +196,15 @@ def report(scenario, reference, cyc: List[Dict[str, Any]], tr: Dict[str, Any],
         'summary': summary,
         'timing': tim,
     }
+
+
+def offline_report(bench, settle: int, wall_s: float) -> Dict[str, Any]:
+    """
+    Return the report of an offline run (:class:`ceva_ros.core.bench.Bench`, run).
+
+    The keys of :func:`report`; the cycles are those a lockstep run of the scenario gives,
+    ``timing`` is empty (no node ran) and nothing is missing.
+    """
+    tr = {'missing': {}}
+    run = {'mode': 'offline', 'layout': 'offline', 'samples': bench.k, 'wall_s': wall_s}
+    return report(bench.scenario, bench.reference, bench.cycles(), tr, {}, settle, run)

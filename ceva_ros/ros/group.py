@@ -109,7 +109,15 @@ class ProcessGroup:
     def log_meta(self) -> dict:
         """Return what the last chunk of the sample log says of the group's run."""
         clock = self.clock
+        diagnostics = {}
+        for node in self.nodes:
+            try:  # the window /diagnostics would publish now: the run's last
+                st = node.diagnostic_status()
+                diagnostics[node.fqn] = {kv.key: kv.value for kv in st.values}
+            except Exception:  # pragma: no cover - a snapshot never stops the record
+                pass
         return {'members': self.member_names(), 'lockstep': self.lockstep,
+                'diagnostics': diagnostics,
                 'k0': None if clock is None else clock.k0,
                 'k': None if clock is None else clock.k,
                 'ticks': 0 if clock is None else clock.ticks,

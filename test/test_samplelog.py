@@ -1,0 +1,144 @@
+"""
+The bench records itself: process groups' sample logs, the run's bag from them, offline runs.
+
+A group's log is read up to its last complete chunk (a process killed while writing loses
+only the samples after it); the report of a lockstep run in two processes is computed from
+the groups' logs with no DDS reader added to the graph, and equals the offline bench; the bag
+written from the logs holds every sample of every wire, with the header stamps as log times
+(``k * Ts`` from 0 in lockstep); ``ceva-bench run --mode offline`` writes the cycles a
+lockstep run gives; a lockstep run that lost a sample ends non-zero naming the wire.
+"""
+
+import json
+import math
+import os
+
+from ceva_ros.cli import main
+from ceva_ros.core.bench import Bench, Scenario
+from ceva_ros.core.wiring import WIRES
+from ceva_ros.harness import Graph
+from ceva_ros.ros import topics
+from ceva_ros.ros.samplelog import chunks, LogReader, SampleLog
+import pytest
+
+KEYS = ('opening_error_ms', 'closing_error_ms', 'opening_elapsed_ms', 'closing_elapsed_ms', 'K',
+        'b_hat', 'landing_velocity_mps')
+
+
+def _same(a, b):
+    def eq(x, y):
+        return x == y or (isinstance(x, float) and math.isnan(x) and math.isnan(y))
+    return len(a) == len(b) and all(eq(r[k], s[k]) for r, s in zip(a, b) for k in KEYS)
+
+
+def _payload(k):
+    return (k // 1000, (k % 1000) * 1_000_000, (0.001 * k,), (), ())
+
+
+def test_a_log_file_is_read_up_to_its_last_complete_chunk(tmp_path):
+    path = str(tmp_path / 'g.1.samples')
+    log = SampleLog('g', path, flush_samples=10)
+    out = log.output('valve_state').append
+    for k in range(35):  # chunks after samples 10, 20, 30 (the first sets the grid at 0)
+        out(_payload(k))
+        log.after_sample(k)
+    assert log.chunks == 3
+    got = [p for c in chunks(path) for p in c['outputs'].get('valve_state', [])]
+    assert got == [_payload(k) for k in range(31)]
+    size = os.path.getsize(path)
+    log.finish(k0=0, ticks=35)
+    full = os.path.getsize(path)
+    with open(path, 'r+b') as f:  # a process killed while it wrote its last chunk
+        f.truncate(size + (full - size) // 2)
+    reader = LogReader(str(tmp_path))
+    assert reader.update() == 3
+    assert reader.outputs['valve_state'] == [_payload(k) for k in range(31)]
+    assert reader.done == {}  # its last chunk never completed
+
+
+def test_the_reader_follows_a_log_as_it_grows_and_sees_its_end(tmp_path):
+    log = SampleLog('g', str(tmp_path / 'g.2.samples'), flush_samples=5)
+    reader = LogReader(str(tmp_path))
+    out = log.output('b_hat').append
+    for k in range(12):
+        out(_payload(k))
+        log.after_sample(k)
+        reader.update()
+        assert len(reader.outputs.get('b_hat', [])) == (0 if k < 5 else 6 if k < 10 else 11)
+    log.finish(k0=0, ticks=12)
+    reader.update()
+    assert len(reader.outputs['b_hat']) == 12
+    assert list(reader.done.values())[0]['ticks'] == 12
+
+
+def test_lockstep_bench_records_itself_and_its_bag_holds_every_sample(tmp_path):
+    sc = Scenario(oil_temp_c=-3.0, cycles=3, controller='paper-sensorless')
+    bag = tmp_path / 'bag'
+    with Graph(sc, 'lockstep', 'bench', namespace='/selfrec') as g:
+        # nothing but the consuming group listens to a wire: no reader of the harness's own
+        ns = '/selfrec'
+        for key, wire in WIRES.items():
+            cross = {g.group_of(c) for c in wire.consumers} - {g.group_of(wire.producer)}
+            name = f'{ns}/{topics.topic(key).name}'
+            assert g.collector.count_subscribers(name) == len(cross), name
+        g.run()
+        cycles = g.cycles()
+        counts = g.write_bag(str(bag))
+        n, k0, log_dir = g.samples_run, g.k0, g.log_dir
+        assert len([f for f in os.listdir(log_dir) if f.endswith('.samples')]) == 2
+    assert not os.path.exists(log_dir)  # the logs go with the graph
+    assert _same(cycles, Bench(sc).run().cycles())
+    from rosbags.highlevel import AnyReader
+    ts_ns = 1_000_000
+    with AnyReader([bag]) as reader:
+        by_topic = {}
+        for conn, log_ns, data in reader.messages():
+            msg = reader.deserialize(data, conn.msgtype)
+            if conn.msgtype == 'sensor_msgs/msg/JointState':
+                stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+                assert log_ns == stamp  # log time = sample time
+                by_topic.setdefault(conn.topic, []).append(stamp // ts_ns)
+    wires = [f'/selfrec/{topics.topic(key).name}' for key in WIRES]
+    assert sorted(by_topic) == sorted(wires)
+    for name in wires:
+        assert by_topic[name] == list(range(k0, k0 + n)), name  # every sample, once, in order
+        assert counts[name] == n
+    assert k0 == 0
+
+
+def test_offline_run_writes_the_cycles_of_a_lockstep_run(tmp_path):
+    report = tmp_path / 'offline.json'
+    rc = main(['run', '--mode', 'offline', '--oil-temp', '5', '--cycles', '4', '--controller',
+               'improved', '--report', str(report)])
+    assert rc == 0
+    got = json.loads(report.read_text())
+    sc = Scenario(oil_temp_c=5.0, cycles=4, controller='improved')
+    with Graph(sc, 'lockstep', 'one', namespace='/offline_vs') as g:
+        g.run()
+        lock = g.report(settle=4 // 3)
+    assert _same(got['cycles'], lock['cycles'])
+    assert got['summary']['mode'] == 'offline' and got['summary']['samples'] == lock[
+        'summary']['samples']
+    assert got['summary']['final_K'] == lock['summary']['final_K']
+
+
+@pytest.mark.parametrize('argv, word', [
+    (['--record', 'bag_dir'], '--record'), (['--external', 'timing_controller'], '--external')])
+def test_offline_refuses_what_needs_ros_in_one_line(tmp_path, capfd, argv, word):
+    argv = [str(tmp_path / a) if a == 'bag_dir' else a for a in argv]
+    rc = main(['run', '--mode', 'offline', '--cycles', '1', *argv])
+    err = capfd.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and word in err[0] and 'offline' in err[0]
+
+
+def test_a_lockstep_run_that_lost_samples_ends_non_zero_naming_the_wire(monkeypatch, capfd):
+    import ceva_ros.harness as harness
+    report = {'cycles': [], 'timing': {},
+              'summary': {'samples': 100, 'missing_samples': {'servo_command': 0,
+                                                              'b_hat': 90}}}
+    monkeypatch.setattr(harness, 'run_graph', lambda *a, **k: report)
+    rc = main(['run', '--mode', 'lockstep', '--cycles', '1', '--groups', 'bench'])
+    err = capfd.readouterr().err
+    assert rc == 1
+    line = [ln for ln in err.splitlines() if 'lost samples' in ln]
+    assert len(line) == 1 and 'b_hat (90)' in line[0] and 'servo_command' not in line[0]
