@@ -510,7 +510,7 @@ class Graph:
         self._phase(f'ran {n} samples in {self.wall_s:.2f} s')
         # every node's last diagnostics window, from its group's last record (or, for a group
         # that wrote none: a process restarted to run until stopped, one more period)
-        finals = [m for m in self.logs.done.values()]
+        finals = list(self.logs.done.values())
         if self.group is not None:
             finals.append(self.group.log_meta())
         names = {fqn(self.namespace, name) for name in self.bench_nodes}
