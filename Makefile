@@ -8,6 +8,8 @@ OUT ?= out
 
 .PHONY: venv bench test calibrate experiments lint clean
 
+# The venv: the pinned requirements, the package (editable), then the plant's numba kernels
+# compiled into their cache (python -m ceva_ros.core.warmup) so that no run starts by compiling.
 venv: $(VENV)/.stamp
 
 $(VENV)/.stamp: requirements.txt setup.py ceva_ros/nodes/registry.py
@@ -15,6 +17,7 @@ $(VENV)/.stamp: requirements.txt setup.py ceva_ros/nodes/registry.py
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
 	$(PY) -m pip install -q --no-deps -e .
+	$(PY) -m ceva_ros.core.warmup
 	touch $@
 
 # The main job: the node graph in the paper's wiring (the emulated hardware and the

@@ -6,10 +6,13 @@ into a temporary workspace, checks the installed layout of an ament_python packa
 in ``lib/ceva_ros``, ``package.xml`` and ``config/*.yaml`` in ``share/ceva_ros``, the ament index
 marker), resolves the node executables the way ``ros2 run ceva_ros <exe>`` does
 (``get_package_prefix`` + ``lib/<pkg>/<exe>``), starts them with the installed config YAML and
-sees them publish. LOCALHOST discovery and the run's ROS_DOMAIN_ID come from test/conftest.py;
+sees them publish, and that the build (plain and ``--symlink-install``) compiled the plant's
+numba kernels into the cache of the copy it runs (a first start compiles nothing). LOCALHOST
+discovery and the run's ROS_DOMAIN_ID come from test/conftest.py;
 waits are bounded, no sleeps.
 """
 
+import json
 import os
 from pathlib import Path
 import shutil
@@ -71,11 +74,9 @@ def _copy_source(dest):
         shutil.copy2(os.path.join(ROOT, rel), target)
 
 
-@pytest.fixture(scope='module')
-def colcon_install(tmp_path_factory):
-    """Build the package with colcon once; return the workspace's ``install`` directory."""
+def _colcon_build(base, *options):
+    """Build a copy of the package with colcon in ``base``; return the ``build`` directory."""
     _require_colcon()
-    base = tmp_path_factory.mktemp('colcon')
     ws = base / 'ws'
     _copy_source(str(ws / 'src' / PKG))
     env = dict(os.environ, COLCON_HOME=str(base / 'colcon_home'))
@@ -85,10 +86,18 @@ def colcon_install(tmp_path_factory):
     cmd = [sys.executable, '-c', 'import sys; from colcon_core.command import main; '
            'sys.exit(main())', '--log-base', str(base / 'log'), 'build', '--base-paths', 'src',
            '--build-base', str(base / 'build'), '--install-base', str(base / 'install'),
-           '--event-handlers', 'console_direct-']
+           '--event-handlers', 'console_direct-', *options]
     res = subprocess.run(cmd, cwd=ws, env=env, capture_output=True, text=True, timeout=180)
     assert res.returncode == 0, f'colcon build failed:\n{res.stdout}\n{res.stderr}'
     assert f'Finished <<< {PKG}' in res.stdout, res.stdout + res.stderr
+    return base / 'build'
+
+
+@pytest.fixture(scope='module')
+def colcon_install(tmp_path_factory):
+    """Build the package with colcon once; return the workspace's ``install`` directory."""
+    base = tmp_path_factory.mktemp('colcon')
+    _colcon_build(base)
     return base / 'install'
 
 
@@ -160,6 +169,45 @@ def test_ament_index_resolves_installed_package(colcon_install, tmp_path, monkey
         env=_installed_env(prefix), cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert os.path.realpath(res.stdout.strip()).startswith(os.path.realpath(prefix)), res.stdout
+
+
+#: A short cold start of the offline bench; prints where hydraulics.py is imported from and
+#: the plant kernels' numba cache hits and misses.
+_FIRST_START = ('import json\n'
+                'from ceva_ros.core import hydraulics\n'
+                'from ceva_ros.core.bench import run_scenario, Scenario\n'
+                'from ceva_ros.core.warmup import cache_counts\n'
+                'run_scenario(Scenario(cycles=2, oil_temp_c=-3.0, ramp_to_c=40.0, ramp_s=0.2))\n'
+                'print(json.dumps([hydraulics.__file__, cache_counts()]))\n')
+
+
+def _assert_starts_warm(env, cwd, package_root):
+    """Run :data:`_FIRST_START` on the copy in ``package_root``: kernels load, none compiles."""
+    env = dict(env)
+    env.pop('NUMBA_DEBUG_CACHE', None)
+    res = subprocess.run([sys.executable, '-c', _FIRST_START], env=env, cwd=cwd,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    source, counts = json.loads(res.stdout.strip().splitlines()[-1])
+    assert os.path.abspath(source).startswith(os.path.abspath(package_root)), source
+    compiled = {name: c for name, c in counts.items() if c['misses']}
+    assert not compiled, f'the built plant compiled on its first start: {sorted(compiled)}'
+    assert counts.get('advance', {}).get('hits', 0) >= 1, counts
+
+
+def test_build_warms_the_plant_kernels(colcon_install, tmp_path):
+    pytest.importorskip('numba')
+    prefix = str(colcon_install / PKG)
+    _assert_starts_warm(_installed_env(prefix), tmp_path, _site_packages(prefix))
+
+
+def test_symlink_install_build_warms_the_plant_kernels(tmp_path):
+    pytest.importorskip('numba')
+    build = _colcon_build(tmp_path, '--symlink-install') / PKG
+    # what colcon's environment hook of a --symlink-install build puts first on PYTHONPATH
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        p for p in (str(build), os.environ.get('PYTHONPATH', '')) if p))
+    _assert_starts_warm(env, tmp_path, build)
 
 
 def _ros2_run(pkg, exe, params_file, log_path, env, *ros_args):
