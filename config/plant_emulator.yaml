@@ -30,6 +30,10 @@
     diagnostics_period_s: 1.0
     # a scenario file of injected faults (YAML: fault, start_s, duration_s, target, parameters; ceva_ros.core.faults.load_faults): the node applies what concerns it; empty: none [1], any text, read-only
     faults_file: ''
+    # group: a directory the process group records its wires to by sample (what its nodes publish and take; the report and the bag of a run come from these records); empty: not recorded [1], any text, read-only
+    sample_log_dir: ''
+    # group: the sample log of a process group writes a chunk to its file every this many samples (fewer: a reader, such as a live view, sees the samples sooner, at about 50 us of the loop per chunk) [samples], [1, 100000] samples, read-only
+    sample_log_flush_samples: 250
     # a tick whose period exceeds Ts by more than this counts as late [s], [0, 1] s
     late_tick_margin_s: 0.001
     # oil temperature (settable at run time: cold start) [degC], [-20, 100] degC

@@ -235,7 +235,7 @@ def test_unwritable_directory_is_named(tmp_path, capfd, no_work, bags, monkeypat
 
 
 def test_relative_namespace_is_made_absolute(capfd, monkeypatch):
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     assert checks.namespace('--namespace', 'cyl1/intake') == '/cyl1/intake'
     assert checks.namespace('--namespace', '/') == '/'
     for bad in ('', '/a/', 'a b', '/a//b', '/9', '/a-b', '/ä', '/' + 'a' * 300):

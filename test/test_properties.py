@@ -19,8 +19,7 @@ from pathlib import Path
 import shutil
 import struct
 
-from ceva_ros import cli
-from ceva_ros.commands import checks
+from ceva_ros import checks, cli
 from ceva_ros.ros import signals
 from ceva_ros.ros.codec import (
     ClockCodec, decode_joint_state, InputRefused, JOINT_FIELDS, JointCodec, MALFORMED,

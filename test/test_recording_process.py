@@ -122,7 +122,7 @@ def _limit_file_size():  # runs in the child: files may not grow past 64 KiB (a 
 
 def test_full_disk_is_reported_and_exits_nonzero(context, tmp_path):
     bag = tmp_path / 'bag'
-    cmd = [sys.executable, '-m', 'ceva_ros.nodes.bag_recorder', '-o', str(bag),
+    cmd = [sys.executable, '-m', 'ceva_ros.recording.process', '-o', str(bag),
            '-e', '^/proc_test/', '--flush-period', '0.1']
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=_limit_file_size)
@@ -153,7 +153,7 @@ def test_cli_refuses_existing_and_unwritable(tmp_path):
 
     blocker = tmp_path / 'file'
     blocker.write_text('')
-    r = subprocess.run([sys.executable, '-m', 'ceva_ros.nodes.bag_recorder', '-o',
+    r = subprocess.run([sys.executable, '-m', 'ceva_ros.recording.process', '-o',
                         str(blocker / 'bag')], capture_output=True, text=True, timeout=60)
     assert r.returncode == 1
     assert f'cannot create bag {blocker / "bag"}' in r.stderr, r.stderr

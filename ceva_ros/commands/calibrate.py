@@ -41,7 +41,7 @@ def format_table(rows) -> str:
 
 def run(args) -> int:
     """Run the cases, print the table and the checks, write the JSON."""
-    from ceva_ros.commands import checks as argchecks
+    from ceva_ros import checks as argchecks
     if args.json:
         try:
             argchecks.output_file('--json', args.json)

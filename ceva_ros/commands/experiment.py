@@ -30,7 +30,7 @@ def add_parser(sub):
 
 def run(args) -> int:
     """Run the experiment(s), report the files written."""
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     prog = 'ceva-bench experiment'
     try:
         if args.controller and args.name not in ('fig14', 'all'):

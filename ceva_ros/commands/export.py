@@ -94,7 +94,7 @@ def _rewrite_ragged(path, header, extra):
 
 def _run(args):
     from ceva_ros.cli import one_line
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     from ceva_ros.recording.bagio import BagError
     prog = 'ceva-bench export'
 

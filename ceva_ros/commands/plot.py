@@ -260,7 +260,7 @@ FORMATS = ('png', 'svg', 'svgz', 'pdf', 'ps', 'eps', 'jpg', 'jpeg', 'tif', 'tiff
 def check_args(args):
     """Check ``--out``, ``--labels`` and ``--max-cycles`` before any bag is read."""
     from pathlib import Path
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     checks.number('--max-cycles', args.max_cycles, low=1)
     bags = [args.bag] + ([args.compare] if args.compare else [])
     if args.labels is not None and len(args.labels.split(',')) != len(bags):
@@ -278,7 +278,7 @@ def check_args(args):
 
 def _run(args):
     from ceva_ros.cli import one_line
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     from ceva_ros.recording.bagio import BagError
     prog = 'ceva-bench plot'
     try:

@@ -123,7 +123,7 @@ def _offline(args, sc, settle) -> int:
 
 def run(args) -> int:
     """Run the scenario on the node graph."""
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     try:
         sc = Scenario(oil_temp_c=args.oil_temp, rpm=args.rpm, cycles=args.cycles,
                       controller=args.controller, ramp_to_c=args.ramp_to,

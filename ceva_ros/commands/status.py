@@ -47,7 +47,7 @@ def add_parser(sub):
 
 
 def _check(args):
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     if args.namespace is not None:
         args.namespace = checks.namespace('--namespace', args.namespace)
     checks.number('--timeout', args.timeout, low=0.0, low_open=True, high=1e6)
@@ -85,7 +85,7 @@ def print_view(aggregator, now, out):
 
 def run(args, out=None) -> int:
     """Listen, aggregate, print; return 0 (all OK / WARN) or 1 (ERROR, STALE, no answer)."""
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     prog = 'ceva-bench status'
     out = out or sys.stdout
     try:

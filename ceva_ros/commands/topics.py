@@ -59,7 +59,7 @@ def _hidden(name):
 def run_topics(args, out=None):
     """List topics with type, publishers, subscribers and measured rate."""
     out = out or sys.stdout
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     try:
         checks.number('--window', args.window, low=0.0, high=3600.0)
         checks.number('--discovery', args.discovery, low=0.0, high=3600.0)
@@ -128,7 +128,7 @@ def run_topics(args, out=None):
 def run_echo(args, out=None):
     """Print messages of one topic as YAML (or one field, or CSV rows)."""
     out = out or sys.stdout
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     prog = 'ceva-bench echo'
     try:
         topic = checks.topic_name('TOPIC', args.topic)

@@ -79,7 +79,7 @@ EXECUTABLES: Dict[str, str] = {
     'valve': 'ceva_ros.nodes.group:main_valve',
     'hardware': 'ceva_ros.nodes.group:main_hardware',
     'microautobox': 'ceva_ros.nodes.group:main_microautobox',
-    'bag_recorder': 'ceva_ros.nodes.bag_recorder:main',
+    'bag_recorder': 'ceva_ros.recording.process:main',
     'health_monitor': 'ceva_ros.nodes.health_monitor:main',
 }
 

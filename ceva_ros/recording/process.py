@@ -6,6 +6,7 @@ Running the recorder as a program: shared options, the main loop, and a subproce
 uses, so that recording never competes with the graph for one interpreter's GIL).
 """
 
+import argparse
 import os
 import signal
 import subprocess
@@ -46,10 +47,10 @@ def check_record_arguments(args):
     """
     Check the recorder's options before the bag is created; return the topic list (or None).
 
-    Raises ``ceva_ros.commands.checks.UsageError`` (a bad topic name, regular expression or
+    Raises ``ceva_ros.checks.UsageError`` (a bad topic name, regular expression or
     number) or ``BagError`` (the output exists or cannot be created), each naming the option.
     """
-    from ceva_ros.commands import checks
+    from ceva_ros import checks
     from .bagio import prepare_output
     topics = ([checks.topic_name('TOPIC', t) for t in args.topics]
               if args.topics and not args.all else None)
@@ -145,7 +146,7 @@ class RecorderProcess:
     def __init__(self, out_dir, topics=None, regex=None, exclude=None, storage='mcap',
                  overwrite=False, extra_args=(), env=None, python=None):
         """Configure the command line; nothing runs before ``start()``."""
-        cmd = [python or sys.executable, '-m', 'ceva_ros.nodes.bag_recorder', '-o', str(out_dir),
+        cmd = [python or sys.executable, '-m', 'ceva_ros.recording.process', '-o', str(out_dir),
                '-s', storage]
         if regex:
             cmd += ['-e', regex]
@@ -250,3 +251,19 @@ class RecorderProcess:
         """SIGKILL the recorder (leaves the bag without metadata) and reap it."""
         self.proc.kill()
         return self.proc.wait()
+
+
+def main(argv=None):
+    """Entry point of the ``bag_recorder`` executable (``ros2 run ceva_ros bag_recorder``)."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    if argv is None:
+        argv = sys.argv[1:]
+    if '--ros-args' in argv:  # ros2 run passes ROS arguments after the program's own
+        argv = argv[:argv.index('--ros-args')]
+    parser = add_record_arguments(argparse.ArgumentParser(
+        prog='bag_recorder', description='Record topics into a rosbag2 bag (MCAP or sqlite3).'))
+    return run_recorder(parser.parse_args(argv), prog='bag_recorder')
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -23,20 +23,22 @@ from ceva_ros.core.monitors import WireMonitor, WireMonitorConfig
 from ceva_ros.core.paramspec import ParamSpec
 from ceva_ros.core.wiring import inputs_of
 from ceva_ros.ros import topics
-from ceva_ros.ros.codec import InputRefused
+from ceva_ros.ros.codec import finite, InputRefused, joint_values
 from ceva_ros.ros.diagnostics import Faults, Histogram, node_status
 from ceva_ros.ros.faults import node_fault_specs, NodeFaults
+from ceva_ros.ros.group import GROUP_PARAMS, ProcessGroup
 from ceva_ros.ros.params import SpecParameters
 from ceva_ros.ros.runner import run_node, tune_gc
 from ceva_ros.ros.timebase import NS_PER_S, stamp_ns, stamp_of, Timebase
-from ceva_ros.ros.wires import finite, Input, joint_values, JointOutput
+from ceva_ros.ros.wires import Input, JointOutput
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-__all__ = ['BASE_SPECS', 'CevaNode', 'finite', 'Input', 'InputRefused', 'joint_values',
-           'JointOutput', 'NS_PER_S', 'run_node', 'stamp_ns', 'stamp_of', 'tune_gc']
+__all__ = ['BASE_SPECS', 'CevaNode', 'finite', 'GROUP_PARAMS', 'Input', 'InputRefused',
+           'joint_values', 'JointOutput', 'NS_PER_S', 'run_node', 'stamp_ns', 'stamp_of',
+           'tune_gc']
 
 #: Node-level parameters every bench node declares (besides its core's). Those marked "group"
 #: configure the node's process group and its sample clock: every node of a group must agree
@@ -83,6 +85,10 @@ BASE_SPECS = (
     ParamSpec('sample_log_dir', '', '1', 'group: a directory the process group records its '
               'wires to by sample (what its nodes publish and take; the report and the bag of '
               'a run come from these records); empty: not recorded', read_only=True),
+    ParamSpec('sample_log_flush_samples', 250, 'samples', 'group: the sample log of a process '
+              'group writes a chunk to its file every this many samples (fewer: a reader, such '
+              'as a live view, sees the samples sooner, at about 50 us of the loop per chunk)',
+              low=1, high=100_000, read_only=True),
     ParamSpec('late_tick_margin_s', 1e-3, 's', 'a tick whose period exceeds Ts by more than '
               'this counts as late', low=0.0, high=1.0),
 )
@@ -90,11 +96,6 @@ BASE_SPECS = (
 #: Lockstep: a sample that has waited this long (s of wall time) for an input of a node is a
 #: fault of that node (``lockstep_stalled``), so that a dead producer shows in the health view.
 LOCKSTEP_STALL_S = 5.0
-
-#: The parameters of the process group (every member must agree).
-GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',
-                'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s',
-                'sample_log_dir')
 
 #: Node-level parameters that may change at run time.
 BASE_SETTABLE = ('input_timeout_s', 'late_tick_margin_s', 'max_stamp_ahead_s', 'start_at_s')
@@ -121,7 +122,6 @@ class CevaNode(Node):
         if block is not None:
             self.block = block
         if group is None:
-            from ceva_ros.ros.group import ProcessGroup
             group = ProcessGroup([self.block] if self.block else [], private=True)
         self.group = group
         fault_specs = node_fault_specs(self.block, inputs_of(self.block) if self.block else [])

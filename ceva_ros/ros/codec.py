@@ -26,6 +26,7 @@ terminating NUL, the bytes and the NUL; a sequence is a ``uint32`` count then th
 empty sequence has no element alignment). Padding written here is zero.
 """
 
+import math
 import struct
 from typing import Iterable, List, Sequence, Tuple
 
@@ -48,6 +49,45 @@ class InputRefused(ValueError):
 
 
 MALFORMED = 'malformed message'
+
+
+_isfinite = math.isfinite
+
+#: Index of each JointState array in a decoded tuple ``(sec, nsec, position, velocity, effort)``.
+_FIELD_INDEX = {'position': 2, 'velocity': 3, 'effort': 4}
+
+
+def finite(x: float, what: str, low: float = -math.inf, high: float = math.inf) -> float:
+    """Return ``x`` if finite and inside ``[low, high]``, else raise :class:`InputRefused`."""
+    if not math.isfinite(x):
+        raise InputRefused(f'non-finite {what}')
+    if x < low or x > high:
+        raise InputRefused(f'{what} out of range')
+    return x
+
+
+def joint_values(decoded, channels: Sequence[str], fld: str = 'position') -> Sequence[float]:
+    """
+    Values of a JointState carrier, checked against the topic's channel names.
+
+    ``decoded`` is the ``(sec, nsec, position, velocity, effort)`` tuple of
+    :meth:`ceva_ros.ros.codec.JointCodec.unpack` (whose names were checked already) or a
+    ``JointState`` object. Raises :class:`InputRefused` for wrong names, wrong array length or
+    a non-finite value.
+    """
+    if not isinstance(decoded, tuple):
+        msg = decoded
+        if list(msg.name) != list(channels):
+            raise InputRefused('wrong names' if len(msg.name) == len(channels)
+                               else 'wrong length')
+        values = getattr(msg, fld)
+    else:
+        values = decoded[_FIELD_INDEX[fld]]
+    if len(values) != len(channels):
+        raise InputRefused('wrong length')
+    if not all(map(_isfinite, values)):
+        raise InputRefused('non-finite value')
+    return values
 
 
 def _align(offset: int, n: int) -> int:

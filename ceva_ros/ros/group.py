@@ -18,6 +18,11 @@ from typing import Iterable, List, Optional
 
 from ceva_ros.core.wiring import outputs_of, WIRES
 
+#: The parameters of the process group (every member must agree).
+GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',
+                'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s',
+                'sample_log_dir')
+
 
 class ProcessGroup:
     """
@@ -165,7 +170,6 @@ class ProcessGroup:
 
         Raises ValueError naming the parameter and the nodes when members disagree.
         """
-        from ceva_ros.ros.base_node import GROUP_PARAMS
         from ceva_ros.ros.timesource import make_sample_clock
         if not self.nodes:
             raise ValueError('a process group needs at least one node')

@@ -14,6 +14,8 @@ import signal
 import sys
 from typing import Any, Callable, List, Optional
 
+from ceva_ros.ros.group import ProcessGroup
+
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 
@@ -93,7 +95,6 @@ def unknown_parameters(nodes) -> List[str]:
 
 def _groups_of(made) -> list:
     """Return the process groups behind what a node factory returned (group, node or list)."""
-    from ceva_ros.ros.group import ProcessGroup
     items = list(made) if isinstance(made, (list, tuple)) else [made]
     groups, nodes = [], []
     for item in items:
@@ -152,6 +153,8 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
             groups, nodes = _groups_of(made)
             for g in groups:
                 g.start()
+                if g.sample_log is not None and g.nodes:  # the host's chunk interval
+                    g.sample_log.flush_samples = g.host.params['sample_log_flush_samples']
             unknown = unknown_parameters(nodes)
             if unknown:  # reported, not fatal: a shared params file may hold more
                 text = f'no node of this process declares {", ".join(unknown)}'

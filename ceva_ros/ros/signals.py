@@ -3,7 +3,7 @@ Wire <-> core conversions of the graph's signals (the encodings of :mod:`ceva_ro
 
 Each ``parse_*`` takes a received message, decoded by :class:`ceva_ros.ros.codec.JointCodec`
 into ``(sec, nsec, position, velocity, effort)`` (names checked already), and returns the
-value a node's core uses, or raises :class:`ceva_ros.ros.base_node.InputRefused` (NaN,
+value a node's core uses, or raises :class:`ceva_ros.ros.codec.InputRefused` (NaN,
 infinite, out of range, wrong array length). Sample indices on the wire are wire indices
 (stamp frame); the receiving node converts them to its core's frame.
 """
@@ -12,7 +12,7 @@ import math
 from typing import NamedTuple
 
 from ceva_ros.core.sensors import DetectorOutput
-from ceva_ros.ros.base_node import finite, InputRefused, joint_values
+from ceva_ros.ros.codec import finite, InputRefused, joint_values
 from ceva_ros.ros.topics import (
     B_HAT_CHANNELS, DETECTOR_STATE_CHANNELS, ECU_DESIRED_CHANNELS, VALVE_STATE_CHANNELS)
 

@@ -24,58 +24,20 @@ anything outside the group subscribes, through DDS as an ordinary ``sensor_msgs/
 """
 
 from collections import deque
-import math
 import time
-from typing import Any, Callable, Dict, Optional, Sequence
+from typing import Any, Callable, Dict, Optional
 
 from ceva_ros.core.wiring import WIRES
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import InputRefused, JointCodec, read_stamp
 from ceva_ros.ros.diagnostics import Histogram
+from ceva_ros.ros.signals import CANONICAL
 from ceva_ros.ros.timebase import NS_PER_S
 from sensor_msgs.msg import JointState
-
-_isfinite = math.isfinite
-
-#: Index of each JointState array in a decoded tuple ``(sec, nsec, position, velocity, effort)``.
-_FIELD_INDEX = {'position': 2, 'velocity': 3, 'effort': 4}
 
 #: An input keeps at most this many samples not yet taken (a producer far ahead is refused
 #: first by the ahead-of-clock check; this bounds the buffer whatever happens).
 MAX_BUFFERED = 256
-
-
-def finite(x: float, what: str, low: float = -math.inf, high: float = math.inf) -> float:
-    """Return ``x`` if finite and inside ``[low, high]``, else raise :class:`InputRefused`."""
-    if not math.isfinite(x):
-        raise InputRefused(f'non-finite {what}')
-    if x < low or x > high:
-        raise InputRefused(f'{what} out of range')
-    return x
-
-
-def joint_values(decoded, channels: Sequence[str], fld: str = 'position') -> Sequence[float]:
-    """
-    Values of a JointState carrier, checked against the topic's channel names.
-
-    ``decoded`` is the ``(sec, nsec, position, velocity, effort)`` tuple of
-    :meth:`ceva_ros.ros.codec.JointCodec.unpack` (whose names were checked already) or a
-    ``JointState`` object. Raises :class:`InputRefused` for wrong names, wrong array length or
-    a non-finite value.
-    """
-    if not isinstance(decoded, tuple):
-        msg = decoded
-        if list(msg.name) != list(channels):
-            raise InputRefused('wrong names' if len(msg.name) == len(channels)
-                               else 'wrong length')
-        values = getattr(msg, fld)
-    else:
-        values = decoded[_FIELD_INDEX[fld]]
-    if len(values) != len(channels):
-        raise InputRefused('wrong length')
-    if not all(map(_isfinite, values)):
-        raise InputRefused('non-finite value')
-    return values
 
 
 #: An input without a good message this long after its node's first tick is lost: longer than
@@ -139,7 +101,6 @@ class Input:
         #: In-process: the producing block is a member of the node's process group.
         self.local = node.group.produces(self.topic.key)
         self._lockstep = node.lockstep
-        from ceva_ros.ros.signals import CANONICAL
         #: the input decodes as the topic's canonical decoder does (takes a bus value as is)
         self._canonical = CANONICAL.get(key) is parse
         if self.local:
