@@ -15,6 +15,11 @@ import re
 import tempfile
 
 
+def one_line(text) -> str:
+    """Return ``text`` on one line (whitespace runs, newlines included, become one space)."""
+    return ' '.join(str(text).split())
+
+
 class ArgumentRefused(ValueError):
     """An argument refused before any work starts; ``status`` is the exit status."""
 
@@ -210,7 +215,6 @@ def regex(option: str, value):
 def refuse(prog: str, exc: ArgumentRefused, stream=None) -> int:
     """Print the one-line message of ``exc`` for ``prog``; return its exit status."""
     import sys
-    from ceva_ros.cli import one_line
     print(f'{prog}: error: {one_line(exc)}', file=stream if stream is not None else sys.stderr)
     return exc.status
 

@@ -17,6 +17,8 @@ import os
 import sys
 import traceback
 
+from ceva_ros.checks import one_line
+
 # Modules providing subcommands; a module that fails to import is reported, not fatal.
 SUBCOMMAND_MODULES = (
     'ceva_ros.commands.calibrate',
@@ -34,11 +36,6 @@ SUBCOMMAND_MODULES = (
 EXIT_USAGE, EXIT_FAILURE, EXIT_INTERRUPTED = 2, 1, 130
 
 DEBUG_FLAG = '--debug'
-
-
-def one_line(text) -> str:
-    """Return ``text`` on one line (whitespace runs, newlines included, become one space)."""
-    return ' '.join(str(text).split())
 
 
 class OneLineParser(argparse.ArgumentParser):

@@ -9,7 +9,7 @@ stderr, and exits with status 1.
 
 import sys
 
-from ceva_ros.cli import one_line
+from ceva_ros.checks import one_line
 
 
 def _info(args):

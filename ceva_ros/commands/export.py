@@ -93,7 +93,7 @@ def _rewrite_ragged(path, header, extra):
 
 
 def _run(args):
-    from ceva_ros.cli import one_line
+    from ceva_ros.checks import one_line
     from ceva_ros import checks
     from ceva_ros.recording.bagio import BagError
     prog = 'ceva-bench export'

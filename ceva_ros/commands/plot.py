@@ -277,7 +277,7 @@ def check_args(args):
 
 
 def _run(args):
-    from ceva_ros.cli import one_line
+    from ceva_ros.checks import one_line
     from ceva_ros import checks
     from ceva_ros.recording.bagio import BagError
     prog = 'ceva-bench plot'
