@@ -189,7 +189,7 @@ def main(argv=None):
             groups = list(parse_layout(args.groups))
         except ValueError as exc:
             p.error(f'--groups: {exc}')
-    from ceva_ros.recording.bagtools import read_metadata
+    from ceva_ros.recording.baginfo import read_metadata
     from ceva_ros.recording.process import RecorderProcess
     print(f'settings: groups {args.groups} ({" | ".join(",".join(g) for g in groups)}), '
           f'{args.duration:g} s, storage {args.storage}, ROS_DOMAIN_ID='

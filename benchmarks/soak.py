@@ -110,7 +110,7 @@ def main(argv=None) -> int:
     from ceva_ros.core.wiring import WIRES
     from ceva_ros.harness.launch import release, ros_env
     from ceva_ros.nodes.registry import GROUP_EXECUTABLES
-    from ceva_ros.recording.bagtools import read_metadata
+    from ceva_ros.recording.baginfo import read_metadata
     from ceva_ros.recording.process import RecorderProcess
     from ceva_ros.ros import topics
     from ceva_ros.ros.timesource import spin_until

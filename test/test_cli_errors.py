@@ -19,8 +19,8 @@ import sys
 import threading
 
 from ceva_ros import cli
+from ceva_ros.recording.baginfo import inspect_bag
 from ceva_ros.recording.bagio import BagWriter, msgdef_and_hash, typestore
-from ceva_ros.recording.bagtools import inspect_bag
 import numpy as np
 import pytest
 
@@ -363,8 +363,8 @@ def test_unexpected_exception_is_one_line_with_a_hint(capfd, monkeypatch):
     def boom(_args):
         raise RuntimeError('boom\nsecond line')
     monkeypatch.setattr(bag_cmd, 'inspect_bag', boom, raising=False)
-    import ceva_ros.recording.bagtools as bagtools
-    monkeypatch.setattr(bagtools, 'inspect_bag', boom)
+    import ceva_ros.recording.baginfo as baginfo
+    monkeypatch.setattr(baginfo, 'inspect_bag', boom)
     rc, _, err = call(['bag', 'info', 'x'], capfd)
     assert rc == 1
     line = one_line(err, 'ceva-bench bag: unexpected error: RuntimeError: boom second line',
@@ -380,11 +380,11 @@ def test_unexpected_exception_is_one_line_with_a_hint(capfd, monkeypatch):
 
 
 def test_interrupt_is_one_line_status_130(capfd, monkeypatch):
-    import ceva_ros.recording.bagtools as bagtools
+    import ceva_ros.recording.baginfo as baginfo
 
     def interrupted(_bag):
         raise KeyboardInterrupt
-    monkeypatch.setattr(bagtools, 'inspect_bag', interrupted)
+    monkeypatch.setattr(baginfo, 'inspect_bag', interrupted)
     rc, _, err = call(['bag', 'info', 'x'], capfd)
     assert rc == 130
     one_line(err, 'interrupted')

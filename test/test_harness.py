@@ -160,7 +160,7 @@ def test_run_command_refuses_bad_scenario_and_layout(capfd):
 
 @pytest.mark.parametrize('layout', ('one', 'bench'))
 def test_run_command_records_every_sample(tmp_path, capfd, layout):
-    from ceva_ros.recording.bagtools import read_metadata
+    from ceva_ros.recording.baginfo import read_metadata
     from rosbags.highlevel import AnyReader
     bag = tmp_path / 'bag'
     out = tmp_path / 'report.json'

@@ -9,8 +9,8 @@ synthetic reference ``expected_joint_state(k)`` / ``expected_time_reference(k)``
 
 import sqlite3
 
+from ceva_ros.recording.baginfo import bag_info_text, read_metadata
 from ceva_ros.recording.bagio import BagError, BagWriter, typestore
-from ceva_ros.recording.bagtools import bag_info_text, read_metadata
 from ceva_ros.recording.msgconv import msg_to_dict
 from ceva_ros.recording.recorder import Recorder
 from ceva_ros.recording.synthetic import (

@@ -12,10 +12,12 @@ import signal
 import subprocess
 import sys
 
+from ceva_ros.recording.baginfo import read_metadata
 from ceva_ros.recording.bagio import typestore
-from ceva_ros.recording.bagtools import read_metadata, repair_bag, scan_mcap
+from ceva_ros.recording.mcapscan import scan_mcap
 from ceva_ros.recording.msgconv import msg_to_dict
 from ceva_ros.recording.process import RecorderProcess
+from ceva_ros.recording.repair import repair_bag
 from ceva_ros.recording.synthetic import (
     expected_joint_state, expected_time_reference, SyntheticPublishers)
 import pytest

@@ -2,7 +2,7 @@
 ``ceva-bench bag info DIR`` (what ``ros2 bag info`` prints) and ``bag repair DIR``.
 
 ``bag info`` tells a missing, empty, unclosed (the recorder did not close it), truncated and
-corrupt bag apart (``ceva_ros.recording.bagtools.inspect_bag``): a bag that is not complete
+corrupt bag apart (``ceva_ros.recording.baginfo.inspect_bag``): a bag that is not complete
 prints the summary of what is readable on stdout, one line naming the bag and what is wrong on
 stderr, and exits with status 1.
 """
@@ -14,7 +14,7 @@ from ceva_ros.checks import one_line
 
 def _info(args):
     from ceva_ros.recording.bagio import BagError
-    from ceva_ros.recording.bagtools import bag_info_text, inspect_bag, repair_hint
+    from ceva_ros.recording.baginfo import bag_info_text, inspect_bag, repair_hint
     found = inspect_bag(args.bag)
     try:
         text = bag_info_text(args.bag, found)
@@ -33,7 +33,7 @@ def _info(args):
 
 def _repair(args):
     from ceva_ros.recording.bagio import BagError
-    from ceva_ros.recording.bagtools import repair_bag
+    from ceva_ros.recording.repair import repair_bag
     try:
         result = repair_bag(args.bag, force=args.force, keep_original=args.keep_original)
     except BagError as exc:

@@ -12,8 +12,8 @@ import sys
 
 from rosbags.highlevel import AnyReader
 
+from .baginfo import inspect_bag, read_metadata, repair_hint
 from .bagio import BagError, typestore
-from .bagtools import inspect_bag, read_metadata, repair_hint
 from .msgconv import msg_to_dict
 
 
@@ -25,7 +25,7 @@ def open_any(bag_dir):
     """
     Open ``bag_dir`` with rosbags' ``AnyReader``; ``BagError`` when it cannot.
 
-    The bag is inspected first (``bagtools.inspect_bag``): a missing, empty, unclosed,
+    The bag is inspected first (``baginfo.inspect_bag``): a missing, empty, unclosed,
     truncated or corrupt bag is refused with its verdict, before a reader trips over it.
     """
     found = inspect_bag(bag_dir)

@@ -1,326 +1,23 @@
 """
-Bag tools: the ``ros2 bag info`` summary, repair of a bag left by a killed recorder, reading.
+Bag inspection: the ``ros2 bag info`` summary, a verdict on a bag's state, its metadata, reading.
 
-A recorder killed with SIGKILL leaves no ``metadata.yaml`` and, for MCAP, a file without its
-summary and footer (which neither ``rosbags`` nor ``mcap`` open). ``repair_bag`` scans the
-storage file record by record up to the last complete one, rewrites a complete MCAP file with
-the recovered schemas, channels (offered QoS, type hash) and messages, and writes the missing
-``metadata.yaml``. For sqlite3 the committed rows are counted and only the metadata is written.
+:func:`inspect_bag` says whether a bag is complete (``ok``) or what is wrong with it (missing,
+not a bag, empty, unclosed, truncated, corrupt) and how to repair it (:func:`repair_hint`,
+:mod:`ceva_ros.recording.repair`); :func:`bag_info_text` prints what ``ros2 bag info`` prints;
+:func:`open_reader` opens a checked bag with ``rosbags``.
 """
 
-from binascii import crc32
 import datetime
-import mmap
-import os
 from pathlib import Path
 import sqlite3
 import struct
 
+from ceva_ros.checks import one_line
 from rosbags.rosbag2 import Reader
-from rosbags.rosbag2.metadata import dump_qos_v9, parse_qos
 import yaml
 
-from .bagio import BagError, BagWriter, human_size, write_metadata
-
-MCAP_MAGIC = b'\x89MCAP0\r\n'
-_U16 = struct.Struct('<H')
-_U32 = struct.Struct('<I')
-_U64 = struct.Struct('<Q')
-#: Message record fields before the data: channel id, sequence, log time, publish time.
-_MSG = struct.Struct('<HIQQ')
-
-
-class _Buf:
-    """Little-endian MCAP field reader over a bytes-like object."""
-
-    def __init__(self, data, pos=0):
-        self.data, self.pos = data, pos
-
-    def u16(self):
-        v = _U16.unpack_from(self.data, self.pos)[0]
-        self.pos += 2
-        return v
-
-    def u32(self):
-        v = _U32.unpack_from(self.data, self.pos)[0]
-        self.pos += 4
-        return v
-
-    def u64(self):
-        v = _U64.unpack_from(self.data, self.pos)[0]
-        self.pos += 8
-        return v
-
-    def raw(self, n):
-        if self.pos + n > len(self.data):
-            raise ValueError('truncated field')
-        v = bytes(self.data[self.pos:self.pos + n])
-        self.pos += n
-        return v
-
-    def string(self):
-        return self.raw(self.u32()).decode('utf8')
-
-    def strmap(self):
-        end = self.u32() + self.pos
-        out = {}
-        while self.pos < end:
-            key = self.string()
-            out[key] = self.string()
-        return out
-
-
-def _decompress(data, compression, size):
-    if compression == '':
-        return data
-    if compression == 'zstd':
-        try:
-            from compression import zstd
-        except ImportError:
-            from backports import zstd
-        return zstd.decompress(data)
-    if compression == 'lz4':
-        from lz4.frame import decompress
-        return decompress(data)
-    raise BagError(f'unsupported MCAP chunk compression {compression!r}')
-
-
-class McapScan:
-    """
-    What a record-by-record scan of an MCAP file found (tolerates a truncated tail).
-
-    ``stop`` says where the scan ended: ``'footer'`` (a closed file), ``'eof'`` (the file ends
-    before a footer or inside a record: a killed recorder, a truncated copy) or ``'corrupt'``
-    (a record that cannot be what it claims: ``problem`` says which and where). Messages are
-    counted up to the damage; a chunk whose outer record is intact but whose content is broken
-    stops the count inside it, and the scan goes on with the next record.
-    """
-
-    def __init__(self):
-        """Start empty."""
-        self.schemas = {}        # id -> (name, encoding, data)
-        self.channels = {}       # id -> (schema id, topic, encoding, metadata dict)
-        self.counts = {}         # channel id -> messages
-        self.messages = []       # (channel id, log time, data) when kept
-        self.start = None
-        self.end = None
-        self.complete = False    # footer seen
-        self.valid_bytes = 0     # file length up to the last complete record
-        self.size = 0
-        self.stop = 'eof'
-        self.problem = None      # first corruption found: text naming the offset
-        self.closed_magic = False  # the file ends with the MCAP magic (it was closed)
-
-    def _corrupt(self, text):
-        if self.problem is None:
-            self.problem = text
-        self.stop = 'corrupt'
-
-    def _message(self, body, keep):
-        cid, _seq, log_time, _pub = _MSG.unpack_from(body, 0)
-        if cid not in self.channels:
-            raise ValueError(f'message on undefined channel {cid}')
-        self.counts[cid] = self.counts.get(cid, 0) + 1
-        if self.start is None or log_time < self.start:
-            self.start = log_time
-        if self.end is None or log_time > self.end:
-            self.end = log_time
-        if keep:
-            self.messages.append((cid, log_time, bytes(body[_MSG.size:])))
-
-    def _record(self, op, body, keep, offset):
-        buf = _Buf(body)
-        if op == 0x05:
-            self._message(body, keep)
-        elif op == 0x03:
-            sid = buf.u16()
-            self.schemas[sid] = (buf.string(), buf.string(), buf.raw(buf.u32()).decode('utf8'))
-        elif op == 0x04:
-            cid = buf.u16()
-            sid = buf.u16()
-            topic = buf.string()
-            enc = buf.string()
-            self.channels[cid] = (sid, topic, enc, buf.strmap())
-            self.counts.setdefault(cid, 0)
-        elif op == 0x06:
-            buf.u64()
-            buf.u64()
-            size = buf.u64()
-            crc = buf.u32()
-            compression = buf.string()
-            records = buf.raw(buf.u64())
-            records = _decompress(records, compression, size)
-            if len(records) != size:
-                raise ValueError('chunk size mismatch')
-            if crc and crc32(records) != crc:
-                raise ValueError('chunk checksum mismatch')
-            self._chunk(records, keep, offset)
-        elif op == 0x02:
-            self.complete = True
-        elif op == 0x00 or 0x11 <= op < 0x80:
-            raise ValueError(f'unknown record opcode 0x{op:02x}')
-
-    def _chunk(self, data, keep, offset):
-        """Read the records of one chunk (schemas, channels, messages) up to a broken one."""
-        pos, n = 0, len(data)
-        message = self._message
-        while pos < n:
-            if pos + 9 > n:
-                raise ValueError('broken record inside the chunk')
-            op = data[pos]
-            length = _U64.unpack_from(data, pos + 1)[0]
-            end = pos + 9 + length
-            if end > n or op not in (0x03, 0x04, 0x05):
-                raise ValueError('broken record inside the chunk')
-            body = memoryview(data)[pos + 9:end]
-            if op == 0x05:
-                message(body, keep)
-            else:
-                self._record(op, body, keep, offset)
-            pos = end
-
-    def _records(self, data, pos, keep, top=False):
-        n = len(data)
-        while pos + 9 <= n:
-            op = data[pos]
-            length = _U64.unpack_from(data, pos + 1)[0]
-            end = pos + 9 + length
-            if end > n:
-                if self.closed_magic:
-                    self._corrupt(f'record at offset {pos} runs past the end of the file')
-                return pos
-            try:
-                self._record(op, memoryview(data)[pos + 9:end], keep, pos)
-            except BagError:
-                raise
-            except Exception as exc:  # a record that cannot be what its opcode says
-                self._corrupt(f'{exc} at offset {pos}')
-                if op != 0x06:  # the record stream itself is broken: nothing after it counts
-                    return pos
-            pos = end
-            self.valid_bytes = pos
-            if op == 0x02:
-                self.stop = 'footer' if self.problem is None else 'corrupt'
-                if n - pos != len(MCAP_MAGIC) or bytes(data[pos:]) != MCAP_MAGIC:
-                    self._corrupt(f'bytes after the footer at offset {pos}')
-                return pos
-        if self.closed_magic and self.problem is None:
-            self._corrupt('the file ends with the MCAP magic but holds no footer')
-        return pos
-
-
-def scan_mcap(path, keep_messages=False):
-    """Scan an MCAP file record by record; return an ``McapScan``."""
-    scan = McapScan()
-    path = Path(path)
-    scan.size = path.stat().st_size
-    with path.open('rb') as f:
-        if scan.size < len(MCAP_MAGIC) or f.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            raise BagError(f'{path} is not an MCAP file (bad magic)')
-        if scan.size == len(MCAP_MAGIC):
-            return scan
-        with mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ) as data:
-            scan.closed_magic = (scan.size >= 2 * len(MCAP_MAGIC) + 9
-                                 and data[-len(MCAP_MAGIC):] == MCAP_MAGIC)
-            scan.valid_bytes = len(MCAP_MAGIC)
-            scan._records(data, len(MCAP_MAGIC), keep_messages, top=True)
-    return scan
-
-
-def _storage_file(bag_dir):
-    bag_dir = Path(bag_dir)
-    files = sorted(bag_dir.glob('*.mcap')) + sorted(bag_dir.glob('*.db3'))
-    if not files:
-        raise BagError(f'{bag_dir} holds no .mcap or .db3 storage file')
-    if len(files) > 1:
-        raise BagError(f'{bag_dir} holds several storage files: {[f.name for f in files]}')
-    return files[0]
-
-
-def repair_bag(bag_dir, force=False, keep_original=False):
-    """
-    Write the missing ``metadata.yaml`` of ``bag_dir`` from its storage file.
-
-    MCAP: a file without summary (recorder killed) is rewritten complete from the scan; the
-    original is kept as ``<file>.orig`` with ``keep_original``. Returns a dict with
-    ``topics`` (name -> count), ``messages``, ``rewritten`` and ``storage``. With a metadata file
-    present, nothing is done unless ``force``.
-    """
-    bag_dir = Path(bag_dir)
-    if not bag_dir.is_dir():
-        raise BagError(f'{bag_dir} is not a directory')
-    if (bag_dir / 'metadata.yaml').exists() and not force:
-        raise BagError(f'{bag_dir}/metadata.yaml exists; nothing to repair (use --force)')
-    storage = _storage_file(bag_dir)
-    if storage.suffix == '.db3':
-        return _repair_sqlite(bag_dir, storage)
-    return _repair_mcap(bag_dir, storage, keep_original)
-
-
-def _qos_list(text):
-    return dump_qos_v9(parse_qos(text)) if text else []
-
-
-def _repair_mcap(bag_dir, storage, keep_original):
-    scan = scan_mcap(storage, keep_messages=True)
-    rewritten = False
-    if not scan.complete or scan.problem is not None:
-        tmp_dir = bag_dir / '.repair'
-        if tmp_dir.exists():
-            import shutil
-            shutil.rmtree(tmp_dir)
-        writer = BagWriter(tmp_dir, 'mcap')
-        writer.open()
-        conns = {}
-        for cid in sorted(scan.channels):
-            sid, topic, enc, meta = scan.channels[cid]
-            name, _, msgdef = scan.schemas.get(sid, ('', '', ''))
-            conns[cid] = writer.add_connection(
-                topic, name, msgdef=msgdef, rihs01=meta.get('topic_type_hash') or 'RIHS01_',
-                serialization_format=enc,
-                offered_qos_profiles=parse_qos(meta.get('offered_qos_profiles', '')))
-        for cid, stamp, data in sorted(scan.messages, key=lambda m: m[1]):
-            if cid in conns:
-                writer.write(conns[cid], stamp, data)
-        writer.close()
-        new_file = tmp_dir / f'{tmp_dir.name}.mcap'
-        if keep_original:
-            storage.rename(storage.with_name(storage.name + '.orig'))
-        os.replace(new_file, storage)
-        (tmp_dir / 'metadata.yaml').unlink()
-        tmp_dir.rmdir()
-        rewritten = True
-    topics = []
-    for cid in sorted(scan.channels):
-        sid, topic, enc, meta = scan.channels[cid]
-        name = scan.schemas.get(sid, ('',))[0]
-        topics.append((topic, name, enc, _qos_list(meta.get('offered_qos_profiles', '')),
-                       meta.get('topic_type_hash', ''), scan.counts.get(cid, 0)))
-    start = scan.start or 0
-    duration = (scan.end - scan.start) if scan.start is not None else 0
-    write_metadata(bag_dir, 'mcap', storage.name, start, duration, topics)
-    return {'storage': 'mcap', 'rewritten': rewritten,
-            'topics': {t[0]: t[5] for t in topics}, 'messages': sum(t[5] for t in topics)}
-
-
-def _repair_sqlite(bag_dir, storage):
-    try:
-        conn = sqlite3.connect(str(storage))
-        rows = conn.execute(
-            'SELECT id, name, type, serialization_format, offered_qos_profiles, '
-            'type_description_hash FROM topics ORDER BY id').fetchall()
-        counts = dict(conn.execute(
-            'SELECT topic_id, COUNT(*) FROM messages GROUP BY topic_id').fetchall())
-        start, end = conn.execute('SELECT MIN(timestamp), MAX(timestamp) FROM messages').fetchone()
-        conn.close()
-    except sqlite3.DatabaseError as exc:
-        raise BagError(f'cannot read {storage}: {exc}') from exc
-    topics = [(name, msgtype, fmt, _qos_list(qos), rihs01, counts.get(tid, 0))
-              for tid, name, msgtype, fmt, qos, rihs01 in rows]
-    write_metadata(bag_dir, 'sqlite3', storage.name, start or 0,
-                   (end - start) if start is not None else 0, topics)
-    return {'storage': 'sqlite3', 'rewritten': False,
-            'topics': {t[0]: t[5] for t in topics}, 'messages': sum(t[5] for t in topics)}
+from .bagio import BagError, human_size
+from .mcapscan import scan_mcap
 
 
 def read_metadata(bag_dir):
@@ -346,15 +43,11 @@ def read_metadata(bag_dir):
         _check_metadata(meta)
     except (yaml.YAMLError, KeyError, TypeError, ValueError, UnicodeDecodeError) as exc:
         raise BagError(f'{bag_dir}: corrupt: metadata.yaml is not rosbag2 metadata: '
-                       f'{_one_line(exc)}') from None
+                       f'{one_line(exc)}') from None
     except OSError as exc:
         raise BagError(f'{bag_dir}: corrupt: metadata.yaml cannot be read: '
                        f'{exc.strerror or exc}') from None
     return meta
-
-
-def _one_line(text):
-    return ' '.join(str(text).split())
 
 
 def _check_metadata(meta):
@@ -570,7 +263,7 @@ def _inspect_sqlite(out):
         try:
             check = conn.execute('PRAGMA quick_check').fetchone()[0]
             if check != 'ok':
-                return out.fail('corrupt', f'{path}: corrupt: sqlite3 check: {_one_line(check)}')
+                return out.fail('corrupt', f'{path}: corrupt: sqlite3 check: {one_line(check)}')
             rows = conn.execute('SELECT id, name, type, serialization_format FROM topics '
                                 'ORDER BY id').fetchall()
             counts = dict(conn.execute(
@@ -580,7 +273,7 @@ def _inspect_sqlite(out):
         finally:
             conn.close()
     except sqlite3.DatabaseError as exc:
-        return out.fail('corrupt', f'{path}: corrupt: {_one_line(exc)}')
+        return out.fail('corrupt', f'{path}: corrupt: {one_line(exc)}')
     out.topics = [(name, msgtype, fmt, counts.get(tid, 0)) for tid, name, msgtype, fmt in rows]
     return out
 
