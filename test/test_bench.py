@@ -16,7 +16,7 @@ import pytest
 
 SWEEP_TEMPS_C = (-20.0, -3.0, 10.0, 20.0, 40.0, 60.0)
 CYCLES, SETTLE = 20, 8
-B_HAT_TOL = 0.15        # issue target: within 15 %
+B_HAT_TOL = 0.15        # the identifier's target: b_hat within 15 % of the paper's b
 IMPROVED_TOL_MS = 1.0   # detector resolution Ts
 
 

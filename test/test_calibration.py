@@ -1,4 +1,4 @@
-"""Calibration targets of the default plant (issue: calibrated CEVA plant core)."""
+"""Calibration targets of the default plant (the calibrated CEVA plant core)."""
 
 import json
 

@@ -63,7 +63,7 @@ def test_fig7_both_parameterisations(tmp_path):
     assert t1['rms_lift_difference_mm'] == pytest.approx(d['rms_lift_difference_mm'])
     assert t1['opening_time_diff_ms'] == pytest.approx(
         d['opening_time_ms']['linear'] - d['opening_time_ms']['nonlinear'])
-    # the issue's goal for the nominal model, even at the fast settings' coarser step
+    # Figure 7's goal for the nominal model (docs/results.md), even at the fast settings' step
     for t in (-3.0, 20.0, 40.0):
         n = rows[(t, 'nominal')]
         assert n['rms_lift_difference_mm'] <= 0.3, n

@@ -7,7 +7,8 @@ Safe states and fallbacks of the timing controller, on the core and on the fault
 * Faulty or lost detectors / identifier: the controller falls back (hold its advances, or the
   open-loop schedule) and says why; the reference is what the fault does to a controller that
   is not told (a detector delayed by 3 samples makes the improved controller 3 ms early).
-* Crashes inside a pulse (the issue's kills): the valve seated within input_timeout_s + 20 ms.
+* Crashes inside a pulse (as the SIGKILLs of test_kill.py): the valve seated within
+  input_timeout_s + 20 ms.
 * The fault experiment's rows on a fast setting.
 """
 

@@ -2,8 +2,9 @@
 The launch-less harness and ``ceva-bench run``: the closed loop again, through ROS topics.
 
 Lockstep runs must give per-cycle results identical to the offline bench (the same cores wired
-with the same sample delays) in every layout; a real-time run with no late cross-process
-sample and no skipped sample must give the same numbers too, through the real clock path.
+with the same sample delays) in every layout; a real-time run must give the same numbers too,
+through the real clock path, in every cycle that no late cross-process sample and no skipped
+sample touched (:func:`compare_clean_cycles`), and at least ``MIN_CLEAN_CYCLES`` of them.
 """
 
 import json
@@ -76,38 +77,131 @@ def test_cold_start_ramp_through_the_graph_equals_offline_bench():
     assert temps == sorted(temps) and temps[0] < 0.0 < temps[-1]
 
 
-def _realtime_equals_lockstep(sc, layout, namespace, **kwargs):
+#: A real-time run must have at least this many cycles untouched by a late or skipped sample.
+MIN_CLEAN_CYCLES = 10
+#: Real time: a stall of the machine up to 100 samples is caught up (run late, back to back,
+#: with the inputs it would have had) rather than skipped; a sample waits up to 0.3 ms for its
+#: cross-process inputs.
+REALTIME_PARAMS = {'input_wait_s': 3e-4, 'max_catch_up_samples': 100}
+
+
+def dirty_samples(g):
+    """
+    Return the sample spans of a finished real-time graph a late or skipped sample may touch.
+
+    Spans are ``(first, last)``, samples counted from the run's first. Skipped: every sample
+    that a wire of a bench group lacks (each group records what its nodes publish: a skipped
+    sample is a hole). Late: the nodes count them per input only (the report's
+    ``late_samples_by_input``); each node's /diagnostics window carries the counts so far and
+    the node's ``sample``, so a window in which a node's ``late <input>`` or
+    ``inputs_refused`` counts rose marks every sample since the node's window before (one
+    sample more on either side for where in the sample the window was taken).
+    """
+    from ceva_ros.core.wiring import WIRES
+    k0, n = g.k0, g.samples_run
+    spans = []
+    for key, store in g.data().items():
+        if key in WIRES and WIRES[key].producer in g.bench_nodes:
+            spans += [(k - k0, k - k0) for k in range(k0, k0 + n) if k not in store]
+    for windows in g.collector.diag.values():
+        last_sample, last_count = k0 - 1, 0
+        for w in windows:
+            if not w.get('sample', '').lstrip('-').isdigit():
+                continue  # held, before the first sample
+            count = int(w.get('inputs_refused', 0)) + sum(
+                int(v) for key, v in w.items() if key.startswith('late ') and key != 'late_ticks')
+            if count > last_count:
+                spans.append((last_sample - k0, int(w['sample']) - k0 + 1))
+            last_sample, last_count = int(w['sample']), count
+    return sorted(spans)
+
+
+def compare_clean_cycles(realtime, lockstep, starts, dirty):
+    """
+    Compare a real-time run's cycles with the lockstep run's; return the untouched ones.
+
+    ``starts``: the first sample of each cycle (its issued rising edge, in the offline bench).
+    Cycle ``i`` spans the samples from the start of cycle ``i - 1`` (its K and its advances are
+    latched there) to the sample before cycle ``i + 1`` (its b_hat is taken there); it is
+    touched when a span of ``dirty`` (:func:`dirty_samples`) meets it. The cycles are compared
+    in order. A late or skipped sample can change the state the run carries on (b_hat, K, the
+    plant), so the first cycle that differs ends the comparison: it must be touched, or come
+    after a touched cycle (else real time computed something else than lockstep with nothing
+    late: AssertionError). Returns the indices of the untouched cycles that were compared
+    equal.
+    """
+    ends = [s - 1 for s in starts[1:]] + [math.inf]
+    clean, touched = [], False
+    for i, (r, l) in enumerate(zip(realtime, lockstep)):
+        lo, hi = (starts[i - 1] if i else 0), ends[i]
+        here = any(a <= hi and b >= lo for a, b in dirty)
+        touched = touched or here
+        if not same([r], [l]):
+            assert touched, f'cycle {i}: real time {r} != lockstep {l} with no late or ' \
+                            f'skipped sample up to it'
+            return clean
+        if not here:
+            clean.append(i)
+    assert touched or len(realtime) == len(lockstep), (len(realtime), len(lockstep))
+    return clean
+
+
+def test_compare_clean_cycles_judges_the_untouched_cycles_and_stops_at_a_late_one():
+    def cyc(err):
+        return dict.fromkeys(KEYS, 1.0) | {'opening_error_ms': err}
+    lock = [cyc(0.0) for _ in range(6)]
+    starts = [20, 140, 260, 380, 500, 620]
+    # a late sample at 300 touches cycles 2 and 3 (3 latches its K in 2); 3 differs: the end
+    rt = lock[:3] + [cyc(0.5)] + lock[4:]
+    assert compare_clean_cycles(rt, lock, starts, [(300, 301)]) == [0, 1]
+    # touched cycles that equal lockstep (the late sample changed nothing) are passed over
+    assert compare_clean_cycles(lock, lock, starts, [(300, 301)]) == [0, 1, 4, 5]
+    with pytest.raises(AssertionError, match='cycle 3: .* no late or skipped sample'):
+        compare_clean_cycles(rt, lock, starts, [(600, 601)])
+    with pytest.raises(AssertionError):  # a cycle lost with nothing late
+        compare_clean_cycles(lock[:5], lock, starts, [])
+
+
+def _realtime_equals_lockstep(sc, layout, namespace, params=None, **kwargs):
     lock = run_graph(sc, 'lockstep', layout, namespace=namespace + 'l', **kwargs)
     with Graph(sc, 'realtime', layout, namespace=namespace,
-               scheduler_params={'input_wait_s': 3e-4}, **kwargs) as g:
+               scheduler_params=REALTIME_PARAMS | (params or {}), **kwargs) as g:
         g.run()
         report = g.report()
+        dirty = dirty_samples(g)
     s = report['summary']
     late, skipped = s['late_samples'], max(s['missing_samples'].values())
-    if late or skipped:  # a loaded machine; what is late is counted and reported
-        assert s['late_samples_by_input'] or skipped
-        pytest.skip(f'{late} late and {skipped} skipped samples on this machine')
-    assert same(graph_cycles(report), graph_cycles(lock))
+    assert bool(late) == bool(s['late_samples_by_input']), s  # what is late is reported
+    starts = [round(c['command_open_s'] / sc.sample_time_s) for c in Bench(sc).run().cycles()]
+    clean = compare_clean_cycles(report['cycles'], lock['cycles'], starts, dirty)
+    assert len(clean) >= MIN_CLEAN_CYCLES, (
+        f'{len(clean)} of {len(lock["cycles"])} cycles untouched by a late or skipped sample '
+        f'({late} late, {skipped} skipped: {s["late_samples_by_input"]}), fewer than '
+        f'{MIN_CLEAN_CYCLES}: this machine did not hold real time')
     return report, lock
 
 
 def test_realtime_one_process_equals_lockstep():
-    sc = Scenario(oil_temp_c=-3.0, cycles=3, controller='paper-sensorless')
+    sc = Scenario(oil_temp_c=-3.0, cycles=14, controller='paper-sensorless')
     report, lock = _realtime_equals_lockstep(sc, 'one', '/h4')
-    assert same(graph_cycles(report), offline(sc))
+    assert same(graph_cycles(lock), offline(sc))  # and so every clean real-time cycle
     assert set(report['timing']) == {f'/h4/{n}' for n in NODES6}
+    assert report['summary']['late_samples'] == 0  # one process: no cross-process input
     for t in report['timing'].values():
-        assert t['skipped_samples'] == 0 and t['inputs_refused'] == 0
+        assert t['inputs_refused'] == 0
 
 
 def test_realtime_bench_with_an_external_controller_process_equals_lockstep():
     """The paper's wiring in two processes plus the user's controller as a third one."""
-    sc = Scenario(oil_temp_c=-3.0, cycles=3, controller='open-loop')
+    # the first pulse 0.3 s after the start, so that a start-up stall meets the valve at rest
+    sc = Scenario(oil_temp_c=-3.0, cycles=24, controller='open-loop',
+                  ecu={'start_offset_s': 0.3})
     cmd = [sys.executable, os.path.join(EXAMPLES, 'fixed_advance_controller.py')]
     report, lock = _realtime_equals_lockstep(sc, 'bench', '/h7',
+                                             params={'diagnostics_period_s': 0.25},
                                              external={'timing_controller': cmd})
     assert report['summary']['external'] == ['timing_controller']
-    assert all(c['K'] == 4 for c in report['cycles'])  # the example's advance
+    assert all(c['K'] == 4 for c in lock['cycles'])  # the example's advance
 
 
 def test_node_params_map_the_scenario():

@@ -4,7 +4,10 @@ One health view: the aggregation logic, the health_monitor node and ``ceva-bench
 The aggregator (``ceva_ros.health``, no rclpy) is fed planted statuses at chosen times; the node
 and the command run against planted bench nodes (each a plain rclpy node named like a bench
 node, publishing its own ``/diagnostics`` status with the keys ``CevaNode`` publishes) in a
-private Context, every wait a bounded spin until a condition holds.
+private Context, every wait a bounded spin until a condition holds. Staleness is judged on a
+clock the test drives (``ManualClock``, ``_ViewClock``), never on a short wall-clock window: a
+loaded machine that delays a planted node's status does not make it STALE, and a node the test
+silences turns STALE as the test's clock runs on.
 """
 
 import math
@@ -169,6 +172,16 @@ def planted(context):
             n.destroy_node()
 
 
+class ManualClock:
+    """A clock the test sets (seconds): the one the monitor or the command judges staleness on."""
+
+    def __init__(self, t=0.0):
+        self.t = t
+
+    def __call__(self):
+        return self.t
+
+
 def _spin_until(ex, condition, timeout=15.0):
     deadline = time.monotonic() + timeout
     while not condition():
@@ -184,7 +197,8 @@ def test_health_monitor_aggregates_and_marks_stale(planted):
     plant = PlantedNode(context, 'plant_emulator', '/hm')
     ctrl = PlantedNode(context, 'timing_controller', '/hm', DiagnosticStatus.ERROR,
                        'fault: ecu_lost', 'ecu_lost: no schedule')
-    monitor = HealthMonitor(context=context, parameter_overrides=[
+    clock = ManualClock()  # stands still: every status arrives at 0, no node can be stale
+    monitor = HealthMonitor(context=context, clock=clock, parameter_overrides=[
         Parameter('period_s', value=0.1), Parameter('stale_periods', value=4)])
     views = []
     listener = Node('listener', context=context)
@@ -214,13 +228,17 @@ def test_health_monitor_aggregates_and_marks_stale(planted):
     assert kv['faults'] == 'ecu_lost: no schedule' and kv['achieved_rate_hz'] == '1000.0'
     assert kv['skipped_samples'] == '2' and kv['reported_level'] == 'ERROR'
 
-    plant.silent = True  # its diagnostics stop: STALE after 4 of its 0.05 s periods
-    assert _spin_until(ex, lambda: level_of(
-        latest().get('/hm/plant_emulator', DiagnosticStatus()).level) == STALE), latest()
+    def plant_level():
+        return level_of(latest().get('/hm/plant_emulator', DiagnosticStatus()).level)
+
+    def stale_as_the_clock_runs():
+        clock.t += 1.0  # a second of the monitor's clock per spin
+        return plant_level() == STALE
+    plant.silent = True  # its diagnostics stop: STALE after 4 of its periods on the clock
+    assert _spin_until(ex, stale_as_the_clock_runs), latest()
     assert latest()['/hm/plant_emulator'].message.startswith('stale: no diagnostics')
-    plant.silent = False
-    assert _spin_until(ex, lambda: level_of(
-        latest().get('/hm/plant_emulator', DiagnosticStatus()).level) == OK)
+    plant.silent = False  # the clock stands still again: its next status makes it OK
+    assert _spin_until(ex, lambda: plant_level() == OK), latest()
 
 
 def test_health_monitor_refuses_a_bad_parameter(context):
@@ -229,9 +247,14 @@ def test_health_monitor_refuses_a_bad_parameter(context):
         HealthMonitor(context=context, parameter_overrides=[Parameter('period_s', value=0.0)])
 
 
-def _status(argv, capfd):
+def _status(argv, capfd, clock=None):
+    """Run ``ceva-bench status ARGV`` (on ``clock`` when given); return (rc, stdout, stderr)."""
+    from ceva_ros.commands import status
     capfd.readouterr()
-    rc = cli.main(['status'] + argv)
+    if clock is None:
+        rc = cli.main(['status'] + argv)
+    else:
+        rc = status.run(cli.build_parser().parse_args(['status'] + argv), clock=clock)
     out, err = capfd.readouterr()
     return rc, out, err
 
@@ -245,7 +268,8 @@ def test_status_prints_every_node_and_fails_on_error(planted, capfd):
         nodes.append(n)
         ex.add_node(n)
     spin()
-    rc, out, err = _status(['--namespace', '/st', '--timeout', '20'], capfd)
+    clock = ManualClock()  # stands still: a late status on a loaded machine is no staleness
+    rc, out, err = _status(['--namespace', '/st', '--timeout', '20'], capfd, clock)
     assert rc == 1, (out, err)
     lines = out.splitlines()
     assert lines[0].split()[:5] == ['LEVEL', 'NODE', 'RATE', 'Hz', 'SKIPPED']
@@ -257,7 +281,7 @@ def test_status_prints_every_node_and_fails_on_error(planted, capfd):
     assert 'ecu_lost: no schedule' in out and '/elsewhere' not in out
     assert lines[-1].startswith('/st: ERROR (1 of 2 node(s) ERROR')
     nodes[1].level, nodes[1].message, nodes[1].faults = DiagnosticStatus.OK, 'ok', ''
-    rc, out, err = _status(['--namespace', '/st', '--timeout', '20'], capfd)
+    rc, out, err = _status(['--namespace', '/st', '--timeout', '20'], capfd, clock)
     assert rc == 0, (out, err)
     assert out.splitlines()[-1].startswith('/st: OK')
 
@@ -277,6 +301,26 @@ class _SilenceAfterFirstView:
         pass
 
 
+class _ViewClock:
+    """
+    The command's clock in the watch test: it stands still while a view is listened for.
+
+    It reads 0 up to the first view, 1e3 at the second and 1e6 at the third (it moves on when
+    the command writes the blank line between two views). Up to the first view every status
+    arrives at 0: no period is measured (the aggregator's default of 1 s), and however late a
+    loaded machine delivers them the node is not stale. A status already on its way when the
+    node was silenced arrives before the second view, or at worst at 1e3 (a period of 1e3):
+    the third view is still far more than 3 of its periods past it.
+    """
+
+    def __init__(self, stream):
+        self.stream = stream
+
+    def __call__(self):
+        gaps = sum(1 for text in self.stream.text if text == '\n')
+        return (0.0, 1e3, 1e6)[min(gaps, 2)]
+
+
 def test_status_watch_sees_a_node_go_stale(planted, capfd):
     from ceva_ros.commands import status
     context, ex, nodes, spin = planted
@@ -287,11 +331,11 @@ def test_status_watch_sees_a_node_go_stale(planted, capfd):
     args = cli.build_parser().parse_args(['status', '--namespace', '/wa', '--timeout', '20',
                                           '--watch', '--views', '3', '--period', '1.0'])
     out = _SilenceAfterFirstView(node)
-    rc = status.run(args, out=out)
+    rc = status.run(args, out=out, clock=_ViewClock(out))
     views = ''.join(out.text).split('LEVEL')[1:]
     assert len(views) == 3
     assert 'OK     /wa/plant_emulator' in views[0]
-    assert 'STALE  /wa/plant_emulator' in views[2]  # > 3 of its 0.05 s periods without one
+    assert 'STALE  /wa/plant_emulator' in views[2]  # > 3 of its periods without one
     assert rc == 1
     # a node that publishes but never reports within the timeout is STALE too (the timeout
     # leaves time for discovery on a loaded machine)
@@ -310,13 +354,15 @@ def test_status_with_nobody_answering(capfd):
 def test_status_reads_the_health_monitor(planted, capfd):
     from ceva_ros.nodes.health_monitor import HealthMonitor
     context, ex, nodes, spin = planted
+    clock = ManualClock()  # the monitor's and the command's: no node can be stale
     for n in (PlantedNode(context, 'plant_emulator', '/hs', DiagnosticStatus.WARN,
                           '1 input(s) refused'),
-              HealthMonitor(context=context, parameter_overrides=[
+              HealthMonitor(context=context, clock=clock, parameter_overrides=[
                   Parameter('period_s', value=0.1)])):
         nodes.append(n)
         ex.add_node(n)
     spin()
-    rc, out, err = _status(['--health', '--namespace', '/hs', '--timeout', '20'], capfd)
+    rc, out, err = _status(['--health', '--namespace', '/hs', '--timeout', '20'], capfd,
+                           clock)
     assert rc == 0, (out, err)  # WARN is not a failure
     assert 'WARN   /hs/plant_emulator' in out and out.splitlines()[-1].startswith('/hs: WARN')

@@ -1,5 +1,5 @@
 """
-Plant core against independent references (issue: calibrated CEVA plant core).
+Plant core against independent references (the calibrated CEVA plant core).
 
 * The linear model (eqs 1, 5) against the closed-form second-order pulse response.
 * The nonlinear model (eqs 1-4) against scipy's Radau integrator with event location.

@@ -78,6 +78,13 @@ class Recorder:
         return [(d['servo_command'][k], d['valve_state'][k], d['b_hat'][k],
                  d['controller_status'][k]) for k in range(k0, k0 + n)]
 
+    def rows_until_missing(self, k0, n):
+        """Return the rows of samples ``k0, k0 + 1, ...`` up to the first one not recorded."""
+        k = k0
+        while k < k0 + n and all(k in store for store in self.data.values()):
+            k += 1
+        return self.rows(k0, k - k0)
+
 
 def valve_params(temp, mode, lockstep):
     return {'*': {'lockstep': lockstep, 'start_at_s': -1.0},
@@ -129,16 +136,25 @@ def test_two_valves_in_two_namespaces_do_not_cross_talk(context):
     assert rows['/cyl1/intake'] != rows['/cyl1/exhaust']
 
 
+#: Real time: the group runs this many samples (10 engine cycles at 1000 rpm and the ECU's
+#: 20 ms offset), and every one before the first skipped sample must equal the core loop.
+REALTIME_SAMPLES = 20 + 10 * 120 + 30
+
+
 def test_realtime_group_through_the_wall_clock_equals_core_loop(context):
     """
     The real-time sample clock's spin loop drives the group: same rows as the core loop.
 
     Deliveries after every node's tick give every node its inputs of sample k - 1 by
-    construction, so a real-time run with no skipped sample computes what the core loop
-    computes, sample by sample.
+    construction, so a real-time run computes what the core loop computes, sample by sample,
+    up to its first skipped sample (a stall of the machine longer than the catch-up: from
+    there on the plant has lost time). A stall of up to 100 samples is caught up, and the run
+    must reach ``REALTIME_SAMPLES`` without a skipped sample.
     """
     ex = EventsExecutor(context=context)
-    group = build_group(context, NODES, '/rt', valve_params(-3.0, 'paper-sensorless', False))
+    params = valve_params(-3.0, 'paper-sensorless', False)
+    params['*']['max_catch_up_samples'] = 100
+    group = build_group(context, NODES, '/rt', params)
     try:
         group.start()
         rec = Recorder(group, '/rt')
@@ -147,10 +163,12 @@ def test_realtime_group_through_the_wall_clock_equals_core_loop(context):
         clock = group.clock
         assert clock.drives_executor and clock.held
         group.set_start(0.0)
-        assert clock.spin(ex, lambda: clock.ticks >= SAMPLES, timeout_s=60.0)
-        if clock.skipped:  # a stall of this machine longer than the catch-up: not the runtime
-            pytest.skip(f'{clock.skipped} samples skipped on a loaded machine')
-        assert rec.rows(clock.k0, SAMPLES) == reference(SAMPLES, -3.0, 'paper-sensorless')
+        assert clock.spin(ex, lambda: clock.ticks >= REALTIME_SAMPLES, timeout_s=60.0)
+        rows = rec.rows_until_missing(clock.k0, REALTIME_SAMPLES)
+        assert rows == reference(len(rows), -3.0, 'paper-sensorless')
+        assert len(rows) == REALTIME_SAMPLES, (
+            f'{clock.skipped} samples skipped, the first at sample {len(rows)}: this machine '
+            f'did not hold real time')
         assert all(n.k_origin == clock.k0 for n in group.nodes)
     finally:
         ex.shutdown(timeout_sec=1.0)

@@ -83,11 +83,18 @@ def print_view(aggregator, now, out):
     return 1 if max(n.level for n in nodes) >= ERROR else 0
 
 
-def run(args, out=None) -> int:
-    """Listen, aggregate, print; return 0 (all OK / WARN) or 1 (ERROR, STALE, no answer)."""
+def run(args, out=None, clock=None) -> int:
+    """
+    Listen, aggregate, print; return 0 (all OK / WARN) or 1 (ERROR, STALE, no answer).
+
+    ``clock`` (seconds of a monotonic clock; default ``time.monotonic``) stamps each arrival and
+    each view, so it is the clock a node's staleness is judged on; the listening, its
+    ``--timeout`` and ``--period`` run on the system's monotonic clock.
+    """
     from ceva_ros import checks
     prog = 'ceva-bench status'
     out = out or sys.stdout
+    clock = clock or time.monotonic
     try:
         _check(args)
     except checks.ArgumentRefused as exc:
@@ -105,7 +112,7 @@ def run(args, out=None) -> int:
     arrivals = []
 
     def on_array(msg):
-        now = time.monotonic()
+        now = clock()
         statuses = [st for st in msg.status
                     if not any(kv.key == NODES_KEY for kv in st.values)] if args.health else (
             msg.status)
@@ -123,7 +130,7 @@ def run(args, out=None) -> int:
             if args.health:
                 return True
             expected = _publishers(node, topic, aggregator)
-            known = {n.name for n in aggregator.nodes(time.monotonic())}
+            known = {n.name for n in aggregator.nodes(clock())}
             if not set(expected) <= known:
                 state['settled_at'] = None
                 return False
@@ -135,7 +142,7 @@ def run(args, out=None) -> int:
         views = 0
         rc = 1
         while True:
-            now = time.monotonic()
+            now = clock()
             if not args.health:
                 for fqn, ns in _publishers(node, topic, aggregator).items():
                     aggregator.expect(fqn, now, ns)

@@ -29,7 +29,7 @@ while they raise nothing). :meth:`Bench.monitor_events` lists every raise and cl
 """
 
 import bisect
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 import functools
 import gc
 import math
@@ -806,8 +806,3 @@ def summarize(rows: List[Dict[str, Any]], settle: int = 0) -> Dict[str, Any]:
         'final_K': sel[-1]['K'], 'final_b_hat': sel[-1]['b_hat'],
         'landing_velocity_mps_max': stat('landing_velocity_mps', np.max),
     }
-
-
-def with_changes(scenario: Scenario, **changes) -> Scenario:
-    """Scenario copy with fields changed."""
-    return replace(scenario, **changes)

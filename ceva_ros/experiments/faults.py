@@ -28,8 +28,8 @@ import numpy as np
 CONTROLLERS = ('open-loop', 'paper-sensorless', 'paper-identified', 'improved')
 OIL_TEMP_C = -3.0
 #: Fault cases: name -> (fault type, target, parameters, when). ``when``: 'rest' (the valve
-#: seated, mid-way between two pulses), 'pulse' (inside a pulse: the crashes, as the issue's
-#: kills), 'open' (the valve at full lift: a spool stuck open).
+#: seated, mid-way between two pulses), 'pulse' (inside a pulse: the crashes, as the SIGKILL
+#: of a process in test_kill.py), 'open' (the valve at full lift: a spool stuck open).
 CASES: Dict[str, tuple] = {
     'laser_noise': ('laser_noise', None, {'std_m': 5e-6}, 'rest'),
     'laser_bias': ('laser_bias', None, {'bias_m': 0.1e-3}, 'rest'),
@@ -71,13 +71,13 @@ CASES: Dict[str, tuple] = {
     'crash_close_detector': ('crash', 'close_detector', {}, 'pulse'),
     'crash_damping_identifier': ('crash', 'damping_identifier', {}, 'pulse'),
 }
-#: The issue's goals for the improved controller: within 1 ms mean error under these.
+#: The fault experiment's goal for the improved controller: within 1 ms mean error under these.
 IMPROVED_GOAL_CASES = ('laser_noise', 'open_detector_chatter', 'close_detector_chatter',
                        'wire_drop_1pct')
 IMPROVED_GOAL_MS = 1.0
 DETECTION_GOAL_CYCLES = 2.0
 LANDING_GOAL_MPS = 0.3
-#: Row keys every row has (the issue's list), in this order.
+#: Row keys every row of the fault experiment has (docs/faults.md), in this order.
 ROW_KEYS = ('fault', 'kind', 'controller', 'detected', 'detection_cycles',
             'opening_error_ms_mean', 'opening_error_ms_max', 'closing_error_ms_mean',
             'closing_error_ms_max', 'landing_velocity_mps_max', 'opened_outside_schedule')
@@ -232,7 +232,7 @@ def plan_faults(fast: bool = False, cases: Optional[Sequence[str]] = None,
 
 
 def goals(rows: List[Dict[str, Any]]) -> Dict[str, Any]:
-    """Check the issue's goals; each entry lists the rows that miss it (empty: met)."""
+    """Check the fault experiment's goals; each entry lists the rows that miss it (empty: met)."""
     missed_detection = [
         (r['fault'], r['controller'], r['detection_cycles']) for r in rows
         if r['kind'] in ('sensor', 'wire') and not (

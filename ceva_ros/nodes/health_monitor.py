@@ -54,10 +54,16 @@ class HealthMonitor(Node):
     """Aggregates ``/diagnostics`` into ``/ceva/health`` (see the module docstring)."""
 
     def __init__(self, context=None, parameter_overrides=None, node_name='health_monitor',
-                 **kwargs):
-        """Declare the parameters, subscribe to /diagnostics, start the publishing timer."""
+                 clock=None, **kwargs):
+        """
+        Declare the parameters, subscribe to /diagnostics, start the publishing timer.
+
+        ``clock`` (seconds of a monotonic clock; default ``time.monotonic``) stamps each
+        arrival and each view: the clock a node's staleness is judged on.
+        """
         super().__init__(node_name, context=context,
                          parameter_overrides=list(parameter_overrides or []), **kwargs)
+        self._now = clock or time.monotonic
         values = {}
         for name, (default, low, high, text) in FLOAT_PARAMS.items():
             # dynamic typing: an integer given for the float is accepted, the range is checked
@@ -83,11 +89,11 @@ class HealthMonitor(Node):
         self._timer = self.create_timer(self.period_s, self.publish_health)
 
     def _on_diagnostics(self, msg) -> None:
-        self.received += self.aggregator.update_array(msg.status, time.monotonic())
+        self.received += self.aggregator.update_array(msg.status, self._now())
 
     def health_array(self, now=None) -> DiagnosticArray:
-        """Return the aggregated view at ``now`` (monotonic seconds; default: now)."""
-        now = time.monotonic() if now is None else now
+        """Return the aggregated view at ``now`` (seconds of the node's clock; default: now)."""
+        now = self._now() if now is None else now
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         for ns in self.aggregator.namespaces(now):

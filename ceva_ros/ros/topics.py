@@ -258,7 +258,6 @@ ECU_DESIRED_CHANNELS = ECU_DESIRED.joints
 VALVE_STATE_CHANNELS = VALVE_STATE.joints
 DETECTOR_STATE_CHANNELS = DETECTOR_STATE.joints
 B_HAT_CHANNELS = B_HAT.joints
-CONTROLLER_STATUS_CHANNELS = CONTROLLER_STATUS.joints
 
 #: In ``valve/state``: ``full_lift_time`` / ``seat_time`` when no such event happened.
 NO_EVENT = -1.0
