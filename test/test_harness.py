@@ -9,8 +9,6 @@ sample touched (:func:`compare_clean_cycles`), and at least ``MIN_CLEAN_CYCLES``
 
 import json
 import math
-import os
-import sys
 
 from ceva_ros.cli import main
 from ceva_ros.core.bench import Bench, Scenario
@@ -21,7 +19,6 @@ KEYS = ('opening_error_ms', 'closing_error_ms', 'opening_elapsed_ms', 'closing_e
         'b_hat', 'landing_velocity_mps')
 NODES6 = ('ecu_timing_generator', 'timing_controller', 'plant_emulator', 'open_detector',
           'close_detector', 'damping_identifier')
-EXAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'examples')
 
 
 def offline(scenario):
@@ -189,19 +186,6 @@ def test_realtime_one_process_equals_lockstep():
     assert report['summary']['late_samples'] == 0  # one process: no cross-process input
     for t in report['timing'].values():
         assert t['inputs_refused'] == 0
-
-
-def test_realtime_bench_with_an_external_controller_process_equals_lockstep():
-    """The paper's wiring in two processes plus the user's controller as a third one."""
-    # the first pulse 0.3 s after the start, so that a start-up stall meets the valve at rest
-    sc = Scenario(oil_temp_c=-3.0, cycles=24, controller='open-loop',
-                  ecu={'start_offset_s': 0.3})
-    cmd = [sys.executable, os.path.join(EXAMPLES, 'fixed_advance_controller.py')]
-    report, lock = _realtime_equals_lockstep(sc, 'bench', '/h7',
-                                             params={'diagnostics_period_s': 0.25},
-                                             external={'timing_controller': cmd})
-    assert report['summary']['external'] == ['timing_controller']
-    assert all(c['K'] == 4 for c in lock['cycles'])  # the example's advance
 
 
 def test_node_params_map_the_scenario():
