@@ -53,6 +53,15 @@ def add_parser(sub):
                    help='cycles left out of the summary (default: a third of them)')
     p.add_argument('--record', metavar='DIR', help='record every topic into a rosbag2 bag')
     p.add_argument('--report', metavar='FILE', help='write the JSON report here')
+    p.add_argument('--live', type=int, default=None, metavar='PORT',
+                   help='serve the run live to Foxglove on ws://127.0.0.1:PORT (needs '
+                        "foxglove-sdk; from the run's own records, no DDS reader added; "
+                        'config/foxglove-layout.json; docs/live.md)')
+    p.add_argument('--live-hold', type=float, default=0.0, metavar='S',
+                   help='with --live: keep serving S seconds after the run (default 0)')
+    p.add_argument('--live-every', type=int, default=1, metavar='N',
+                   help='with --live: every N-th sample of the lift signals (default 1: every '
+                        'sample; K, b_hat and events always in full)')
     p.set_defaults(func=run)
 
 
@@ -121,6 +130,50 @@ def _offline(args, sc, settle) -> int:
     return 0
 
 
+def _start_live(args):
+    """``--live PORT``: start the Foxglove server now, before anything; an exit status if not."""
+    from ceva_ros.harness import live as _live
+    where = f'ceva-bench run: --live {args.live}'
+    problem = None
+    if not 1 <= args.live <= 65535:
+        problem = 'not a port (1-65535)'
+    elif args.live_hold < 0 or not math.isfinite(args.live_hold):
+        problem = f'--live-hold {args.live_hold:g}: must be 0 or more seconds'
+    elif args.live_every < 1:
+        problem = f'--live-every {args.live_every}: must be 1 or more'
+    else:
+        problem = _live.available()
+    if problem is None:
+        try:
+            view = _live.LiveView(args.live, args.namespace, args.live_every)
+        except RuntimeError as exc:
+            text = str(exc)
+            problem = (f'port in use on {_live.HOST} (choose another port)'
+                       if 'in use' in text else text)
+    if problem is not None:
+        print(f'{where}: {problem}', file=sys.stderr)
+        return 2
+    print(f'ceva-bench run: live on {view.url} (Foxglove: Open connection, Foxglove '
+          'WebSocket; layout config/foxglove-layout.json)', file=sys.stderr)
+    return view
+
+
+def _stop_live(view, hold_s: float) -> None:
+    """Keep the live view up ``hold_s`` seconds more (Ctrl-C ends it), then stop it."""
+    if view is None:
+        return
+    import time
+    try:
+        if hold_s > 0:
+            print(f'ceva-bench run: serving {view.url} {hold_s:g} s more (Ctrl-C ends it)',
+                  file=sys.stderr)
+            time.sleep(hold_s)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        view.close()
+
+
 def run(args) -> int:
     """Run the scenario on the node graph."""
     from ceva_ros import checks
@@ -134,7 +187,8 @@ def run(args) -> int:
     try:  # names, numbers and output paths, before anything starts
         domain = checks.run_arguments(args)
         if args.mode == 'offline':
-            for opt, given in (('--record', args.record), ('--external', args.external)):
+            for opt, given in (('--record', args.record), ('--external', args.external),
+                               ('--live', args.live is not None)):
                 if given:
                     raise checks.UsageError(f'{opt}: an offline run has no ROS topics (use '
                                             '--mode lockstep)')
@@ -161,6 +215,11 @@ def run(args) -> int:
         except (ValueError, OSError) as exc:
             print(f'ceva-bench run: --faults {args.faults}: {exc}', file=sys.stderr)
             return 2
+    live = None
+    if args.live is not None:
+        live = _start_live(args)
+        if isinstance(live, int):
+            return live
     procs = ' | '.join(','.join(g) for g in layout)
     ext = f', external: {", ".join(args.external)}' if args.external else ''
     print(f'ceva-bench run: {args.mode}, processes: {procs}{ext}, '
@@ -175,10 +234,13 @@ def run(args) -> int:
             sc, args.mode, groups, record=args.record, external=dict.fromkeys(args.external),
             faults_file=args.faults, discovery_timeout_s=120.0 if args.external else 30.0,
             namespace=args.namespace, domain_id=domain, settle=settle, progress=progress,
-            log=lambda t: print(t, file=sys.stderr))
+            log=lambda t: print(t, file=sys.stderr), live=live,
+            scheduler_params=live.group_params() if live is not None else None)
     except (RuntimeError, TimeoutError, ValueError) as exc:
         print(f'ceva-bench run: {exc}', file=sys.stderr)
+        _stop_live(live, 0.0)
         return 1
+    _stop_live(live, args.live_hold)
     bag = report.get('bag', {})
     record_problem = bag.get('error')
     if args.record and record_problem is None:

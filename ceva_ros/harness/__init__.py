@@ -218,7 +218,8 @@ class Graph:
         self.planned = n
         from ceva_ros.ros.samplelog import LogReader, SampleLog
         self.log_dir = tempfile.mkdtemp(prefix='ceva-run-')
-        self.params['*']['sample_log_dir'] = self.log_dir
+        # (scheduler_params sample_log_dir '': no group records, as a benchmark's bare run)
+        self.params['*'].setdefault('sample_log_dir', self.log_dir)
         self.logs = LogReader(self.log_dir)
         try:
             if self.in_process:
@@ -453,13 +454,16 @@ class Graph:
         return spin_until(self.executor, condition, timeout_s, step_s=0.05)
 
     def run(self, samples: Optional[int] = None, timeout_s: Optional[float] = None,
-            progress=None) -> None:
+            progress=None, live=None) -> None:
         """
         Run ``samples`` samples (default: the scenario's cycles) and take the groups' records.
 
         Every group records its own wires (:mod:`ceva_ros.ros.samplelog`); the run is over
         when every group has run its samples and written its last chunk. A group process that
         dies meanwhile ends the run at once (RuntimeError naming it and its exit status).
+        ``live``: an object whose ``feed(graph)`` takes what the records hold so far, called
+        each time the wait loop checks the run (between samples for the in-process group,
+        about every 50 ms otherwise) and once at the end (:class:`.live.LiveView`).
         """
         n = samples if samples is not None else self.planned
         t0 = time.monotonic()
@@ -473,6 +477,8 @@ class Graph:
 
         def enough():
             self._crash_schedule()
+            if live is not None:
+                live.feed(self)
             now = time.monotonic()
             own_only = self.group is not None and not procs
             if now - last[1] < 0.05 and not (own_only and self.group.clock.done):
@@ -489,6 +495,8 @@ class Graph:
             own = self.group is None or self.group.clock.done
             return own and got >= n
         ok = self._spin(enough, budget)
+        if live is not None:
+            live.feed(self)
         if dead:
             raise RuntimeError(f'a bench process died during the run: {"; ".join(dead)}')
         if not ok:
@@ -618,12 +626,13 @@ def run_graph(scenario: Scenario, mode: str = 'lockstep', groups='one', record=N
 
     ``record``: a bag directory to write the run's bag to (from the groups' records, after the
     run); the report's ``bag`` then says what was written, or the ``error`` that kept it from
-    being written (the report is returned all the same).
+    being written (the report is returned all the same). ``live``: see :meth:`Graph.run`.
     """
     settle = kwargs.pop('settle', 0)
     progress = kwargs.pop('progress', None)
+    live = kwargs.pop('live', None)
     with Graph(scenario, mode, groups, **kwargs) as g:
-        g.run(progress=progress)
+        g.run(progress=progress, live=live)
         report = g.report(settle)
         if record is not None:
             try:
