@@ -120,8 +120,8 @@ def _offline(args, sc, settle) -> int:
             print(f'ceva-bench run: --faults {args.faults}: {exc}', file=sys.stderr)
             return 2
     print(f'ceva-bench run: offline (no ROS), {sc.cycles} cycles', file=sys.stderr)
+    bench = Bench(sc, faults=faults)  # (its reference and plant kernels: not the run)
     t0 = time.monotonic()
-    bench = Bench(sc, faults=faults)
     bench.run(lambda done, total: print(f'  {done}/{total} samples', file=sys.stderr))
     report = offline_report(bench, settle, time.monotonic() - t0)
     print_report(report)

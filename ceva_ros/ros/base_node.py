@@ -24,7 +24,7 @@ from ceva_ros.core.paramspec import ParamSpec
 from ceva_ros.core.wiring import inputs_of
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import finite, InputRefused, joint_values
-from ceva_ros.ros.diagnostics import Faults, Histogram, node_status
+from ceva_ros.ros.diagnostics import Faults, Histogram, node_status, NodeSnapshot
 from ceva_ros.ros.faults import node_fault_specs, NodeFaults
 from ceva_ros.ros.group import GROUP_PARAMS, ProcessGroup
 from ceva_ros.ros.params import SpecParameters
@@ -153,6 +153,7 @@ class CevaNode(Node):
         self.period_hist = Histogram()  # the run's period deviations
         self._window_ticks = 0
         self._window_start = time.monotonic_ns()
+        self._diag_refused = self._diag_late = 0  # counts at the last snapshot
         self.faults = Faults(self.get_logger())
         #: Conditions worth a WARN on /diagnostics that are not faults (name -> text).
         self.warnings: Dict[str, str] = {}
@@ -401,9 +402,45 @@ class CevaNode(Node):
         """Messages refused on every input, all reasons."""
         return sum(inp.refused_total for inp in self.inputs.values())
 
+    def snapshot(self, now_steady_ns: Optional[int] = None) -> NodeSnapshot:
+        """
+        Return what the node says of itself for the window that ends now, and start the next.
+
+        The window's tick count and period deviations (and each input's latencies) start
+        again here; the run-wide counters and histograms go on.
+        """
+        now = time.monotonic_ns() if now_steady_ns is None else now_steady_ns
+        rate = self._window_ticks * 1e9 / max(now - self._window_start, 1)
+        self._window_ticks, self._window_start = 0, now
+        devs, self._period_dev_ns = tuple(self._period_dev_ns), []
+        inputs = tuple(inp.snapshot(now) for inp in self.inputs.values())
+        late = sum(i.late for i in inputs)
+        refused = self.refused_total()
+        new_refused, new_late = refused - self._diag_refused, late - self._diag_late
+        self._diag_refused, self._diag_late = refused, late
+        group = self.group
+        nxt = group.next_sample() if self.lockstep else None
+        return NodeSnapshot(
+            fqn=self.fqn, namespace=self.get_namespace(), lockstep=self.lockstep,
+            group=','.join(group.member_names()), Ts=self.timebase.Ts, k=self.k,
+            ticks=self.ticks, rate_hz=rate, late_ticks=self.late_ticks,
+            skipped_samples=self.skipped_samples, period_devs_ns=devs,
+            period_p99_run_ms=self.period_hist.percentile_ms(0.99), refused_total=refused,
+            new_refused=new_refused, new_late=new_late,
+            faults_active=tuple(sorted(self.faults.active)), faults_text=self.faults.text(),
+            faults_in_window=tuple(self.faults.take_window()),
+            fault_events=self.faults.events, warnings=tuple(sorted(self.warnings.items())),
+            tick_errors=self.tick_errors, inputs=inputs,
+            published=tuple((out.topic.name, out.published) for out in self.outputs.values()
+                            if getattr(out, 'published', None) is not None),
+            lockstep_next_sample=(None if not self.lockstep else
+                                  'joining' if nxt is None else str(nxt)),
+            lockstep_waiting_for=tuple(group.waiting_for()) if self.lockstep else (),
+            extra=tuple(self.extra_diagnostics()))
+
     def diagnostic_status(self):
-        """Return the node's DiagnosticStatus (what /diagnostics carries)."""
-        return node_status(self, time.monotonic_ns())
+        """Return the node's DiagnosticStatus (what /diagnostics carries) of a new snapshot."""
+        return node_status(self.snapshot())
 
     def check_clashes(self) -> None:
         """

@@ -12,7 +12,8 @@ input, inputs refused by reason, stale inputs, active faults.
 is cleared, and never latched: whoever raises it clears it when the cause is gone.
 """
 
-from typing import Dict, List, Tuple
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Tuple
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
@@ -95,80 +96,116 @@ def _percentile(sorted_values: List[int], p: float) -> float:
     return sorted_values[min(len(sorted_values) - 1, int(p * len(sorted_values)))] / 1e6
 
 
-def node_status(node, now_steady_ns: int) -> DiagnosticStatus:
-    """Return the DiagnosticStatus of a CevaNode (and start its next rate window)."""
-    window = max(now_steady_ns - node._window_start, 1)
-    rate = node._window_ticks * 1e9 / window
-    node._window_ticks = 0
-    node._window_start = now_steady_ns
-    devs = sorted(node._period_dev_ns)
-    node._period_dev_ns = []
-    late = sum(inp.late for inp in node.inputs.values())
-    refused = node.refused_total()
-    # WARN reflects this window: inputs refused or cross-process samples late since the last
-    new_refused = refused - getattr(node, '_diag_refused', 0)
-    new_late = late - getattr(node, '_diag_late', 0)
-    node._diag_refused, node._diag_late = refused, late
-    in_window = node.faults.take_window()
+@dataclass(frozen=True)
+class InputSnapshot:
+    """What one input of a node says of itself for one diagnostics window (plain values)."""
+
+    topic: str
+    local: bool
+    refused: Tuple[Tuple[str, int], ...]
+    late: int
+    latency_p99_run_ms: float
+    latency_window_ns: Tuple[int, ...]
+    fresh: Optional[bool]
+    stale_events: int
+
+
+@dataclass(frozen=True)
+class NodeSnapshot:
+    """
+    What a node says of itself for one diagnostics window: plain values, taken by the node.
+
+    The node takes it (:meth:`ceva_ros.ros.base_node.CevaNode.snapshot`) and starts its next
+    window itself; :func:`node_status` only formats it.
+    """
+
+    fqn: str
+    namespace: str
+    lockstep: bool
+    group: str
+    Ts: float
+    k: Optional[int]
+    ticks: int
+    rate_hz: float
+    late_ticks: int
+    skipped_samples: int
+    period_devs_ns: Tuple[int, ...]
+    period_p99_run_ms: float
+    refused_total: int
+    new_refused: int
+    new_late: int
+    faults_active: Tuple[str, ...]
+    faults_text: str
+    faults_in_window: Tuple[str, ...]
+    fault_events: int
+    warnings: Tuple[Tuple[str, str], ...]
+    tick_errors: int
+    inputs: Tuple[InputSnapshot, ...]
+    published: Tuple[Tuple[str, int], ...]
+    lockstep_next_sample: Optional[str]
+    lockstep_waiting_for: Tuple[str, ...]
+    extra: Tuple[Tuple[str, str], ...] = field(default=())
+
+
+def node_status(snap: NodeSnapshot) -> DiagnosticStatus:
+    """Return the DiagnosticStatus (what /diagnostics carries) of a node's snapshot."""
+    devs = sorted(snap.period_devs_ns)
+    late = sum(i.late for i in snap.inputs)
+    warnings = dict(snap.warnings)
     values: List[Tuple[str, str]] = [
-        ('mode', 'lockstep' if node.lockstep else 'realtime'),
-        ('group', ','.join(node.group.member_names())),
-        ('Ts_s', f'{node.timebase.Ts:g}'),
-        ('sample', str(node.k)),
-        ('ticks', str(node.ticks)),
-        ('achieved_rate_hz', f'{rate:.1f}'),
-        ('late_ticks', str(node.late_ticks)),
-        ('skipped_samples', str(node.skipped_samples)),
+        ('mode', 'lockstep' if snap.lockstep else 'realtime'),
+        ('group', snap.group),
+        ('Ts_s', f'{snap.Ts:g}'),
+        ('sample', str(snap.k)),
+        ('ticks', str(snap.ticks)),
+        ('achieved_rate_hz', f'{snap.rate_hz:.1f}'),
+        ('late_ticks', str(snap.late_ticks)),
+        ('skipped_samples', str(snap.skipped_samples)),
         ('late_samples', str(late)),
         ('period_dev_p50_ms', f'{_percentile(devs, 0.5):.3f}'),
         ('period_dev_p99_ms', f'{_percentile(devs, 0.99):.3f}'),
         ('period_dev_max_ms', f'{(devs[-1] / 1e6 if devs else 0.0):.3f}'),
-        ('period_dev_p99_ms_run', f'{node.period_hist.percentile_ms(0.99):.3f}'),
-        ('inputs_refused', str(refused)),
-        ('inputs_stale', str(sum(i.stale_events for i in node.inputs.values()))),
-        ('faults', node.faults.text()),
-        ('warnings', '; '.join(f'{k}: {v}' for k, v in sorted(node.warnings.items()))),
-        ('faults_in_window', ', '.join(in_window)),
-        ('fault_events', str(node.faults.events)),
-        ('tick_errors', str(node.tick_errors)),
+        ('period_dev_p99_ms_run', f'{snap.period_p99_run_ms:.3f}'),
+        ('inputs_refused', str(snap.refused_total)),
+        ('inputs_stale', str(sum(i.stale_events for i in snap.inputs))),
+        ('faults', snap.faults_text),
+        ('warnings', '; '.join(f'{k}: {v}' for k, v in sorted(warnings.items()))),
+        ('faults_in_window', ', '.join(snap.faults_in_window)),
+        ('fault_events', str(snap.fault_events)),
+        ('tick_errors', str(snap.tick_errors)),
     ]
-    for inp in node.inputs.values():
-        for reason, n in sorted(inp.refused.items()):
-            values.append((f'refused {inp.topic.name}: {reason}', str(n)))
+    for inp in snap.inputs:
+        for reason, n in inp.refused:
+            values.append((f'refused {inp.topic}: {reason}', str(n)))
         if not inp.local:
-            values.append((f'late {inp.topic.name}', str(inp.late)))
-            values.append((f'latency_p99_ms_run {inp.topic.name}',
-                           f'{inp.latency_hist.percentile_ms(0.99):.3f}'))
-            lat = sorted(inp.latency_ns)
-            inp.latency_ns = []
+            values.append((f'late {inp.topic}', str(inp.late)))
+            values.append((f'latency_p99_ms_run {inp.topic}', f'{inp.latency_p99_run_ms:.3f}'))
+            lat = sorted(inp.latency_window_ns)
             if lat:
-                values.append((f'latency_p50_ms {inp.topic.name}', f'{_percentile(lat, 0.5):.3f}'))
-                values.append((f'latency_p99_ms {inp.topic.name}',
-                               f'{_percentile(lat, 0.99):.3f}'))
-        if not node.lockstep:
-            values.append((f'fresh {inp.topic.name}', str(inp.fresh(now_steady_ns)).lower()))
-    for key, out in node.outputs.items():
-        n = getattr(out, 'published', None)
-        if n is not None:
-            values.append((f'published {out.topic.name}', str(n)))
-    if node.lockstep:
-        nxt = node.group.next_sample()
-        values.append(('lockstep_next_sample', 'joining' if nxt is None else str(nxt)))
-        values.append(('lockstep_waiting_for', ', '.join(node.group.waiting_for())))
-    values.extend(node.extra_diagnostics())
+                values.append((f'latency_p50_ms {inp.topic}', f'{_percentile(lat, 0.5):.3f}'))
+                values.append((f'latency_p99_ms {inp.topic}', f'{_percentile(lat, 0.99):.3f}'))
+        if inp.fresh is not None:
+            values.append((f'fresh {inp.topic}', str(inp.fresh).lower()))
+    for topic, n in snap.published:
+        values.append((f'published {topic}', str(n)))
+    if snap.lockstep_next_sample is not None:
+        values.append(('lockstep_next_sample', snap.lockstep_next_sample))
+        values.append(('lockstep_waiting_for', ', '.join(snap.lockstep_waiting_for)))
+    values.extend(snap.extra)
     st = DiagnosticStatus()
-    st.name = node.fqn
-    st.hardware_id = node.get_namespace()
-    if node.faults.active:
+    st.name = snap.fqn
+    st.hardware_id = snap.namespace
+    if snap.faults_active:
         st.level = DiagnosticStatus.ERROR
-        st.message = 'fault: ' + ', '.join(sorted(node.faults.active))
-    elif new_refused or new_late or node.warnings or in_window:
+        st.message = 'fault: ' + ', '.join(sorted(snap.faults_active))
+    elif snap.new_refused or snap.new_late or warnings or snap.faults_in_window:
         st.level = DiagnosticStatus.WARN
         st.message = '; '.join(
-            ([f'fault {", ".join(in_window)} raised and cleared'] if in_window else []) +
-            ([f'{new_refused} input(s) refused'] if new_refused else []) +
-            ([f'{new_late} cross-process sample(s) late'] if new_late else []) +
-            [f'{k}: {v}' for k, v in sorted(node.warnings.items())])
+            ([f'fault {", ".join(snap.faults_in_window)} raised and cleared']
+             if snap.faults_in_window else []) +
+            ([f'{snap.new_refused} input(s) refused'] if snap.new_refused else []) +
+            ([f'{snap.new_late} cross-process sample(s) late'] if snap.new_late else []) +
+            [f'{k}: {v}' for k, v in sorted(warnings.items())])
     else:
         st.level = DiagnosticStatus.OK
         st.message = 'ok'

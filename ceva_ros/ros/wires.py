@@ -30,7 +30,7 @@ from typing import Any, Callable, Dict, Optional
 from ceva_ros.core.wiring import WIRES
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import InputRefused, JointCodec, read_stamp
-from ceva_ros.ros.diagnostics import Histogram
+from ceva_ros.ros.diagnostics import Histogram, InputSnapshot
 from ceva_ros.ros.signals import CANONICAL
 from ceva_ros.ros.timebase import NS_PER_S
 from sensor_msgs.msg import JointState
@@ -268,6 +268,16 @@ class Input:
     def ready(self, k: int) -> bool:
         """Lockstep: True when sample ``k - 1`` has arrived (or the input is not required)."""
         return not self.required or (self.sample is not None and self.sample >= k - 1)
+
+    def snapshot(self, now_steady_ns: int) -> InputSnapshot:
+        """Return what the input says of itself for a diagnostics window; start the next."""
+        lat, self.latency_ns = tuple(self.latency_ns), []
+        return InputSnapshot(
+            topic=self.topic.name, local=self.local, refused=tuple(sorted(self.refused.items())),
+            late=self.late, latency_p99_run_ms=self.latency_hist.percentile_ms(0.99),
+            latency_window_ns=lat,
+            fresh=None if self._lockstep else self.fresh(now_steady_ns),
+            stale_events=self.stale_events)
 
     def fresh(self, now_steady_ns: int) -> bool:
         """
