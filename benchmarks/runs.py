@@ -59,7 +59,7 @@ def cpu_seconds(pid: int) -> float:
 
 
 def children(pid: int):
-    """Return the pids of a process's children (from /proc)."""
+    """List the pids of the children of process ``pid`` (from /proc)."""
     out = []
     for d in os.listdir('/proc'):
         if d.isdigit():
@@ -116,7 +116,7 @@ def user_run(mode: str, layout: str, cycles: int, a, watch_cpu: bool = False) ->
 
 
 def light_observer(layout: str, cycles: int, a) -> float:
-    """The old figure of record: the harness with a light DDS observer on servo/command."""
+    """Return the old figure of record: the harness with a light DDS observer on one wire."""
     from ceva_ros.core.bench import Scenario
     from ceva_ros.harness import Graph
     sc = Scenario(oil_temp_c=a.oil_temp, rpm=a.rpm, cycles=cycles, controller=a.controller)

@@ -400,7 +400,7 @@ SUBCOMMANDS = {
     'run': ([], {
         '--oil-temp': NUM, '--ramp-to': NUM, '--ramp-s': NUM, '--rpm': NUM, '--cycles': INT,
         '--controller': ['paper-sensorless', 'improved', 'open-loop', 'x'],
-        '--mode': ['realtime', 'lockstep', 'x'], '--single-process': FLAG, '--bus': FLAG,
+        '--mode': ['realtime', 'lockstep', 'offline', 'x'], '--bus': FLAG,
         '--namespace': NAMES, '--domain-id': INT, '--settle': INT, '--record': PATHS,
         '--report': PATHS}),
     'calibrate': ([], {'--json': PATHS, '--profile': ['effective', 'as-printed', 'x']}),

@@ -39,8 +39,6 @@ def add_parser(sub):
     p.add_argument('--external', action='append', default=[], metavar='NODE',
                    help='leave NODE out and expect its topics from another process (your own '
                         'node; repeatable)')
-    p.add_argument('--single-process', action='store_true',
-                   help='the same as --groups one')
     p.add_argument('--faults', metavar='FILE.yaml',
                    help='inject the faults of this scenario file (fault, start_s, duration_s, '
                         'target, parameters; docs/faults.md); every node applies what concerns '
@@ -202,7 +200,7 @@ def run(args) -> int:
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     from ceva_ros.nodes.registry import parse_layout
-    groups = 'one' if args.single_process else args.groups
+    groups = args.groups
     try:
         layout = parse_layout(groups, args.external)
     except ValueError as exc:

@@ -23,8 +23,8 @@ subscribes to costs no formatting. In real time in-process, a feed stops ``MARGI
 the group's next sample is due and goes on at the next call, so the sample loop never waits.
 """
 
-import time
 from operator import itemgetter
+import time
 from typing import Any, Dict, List, Optional, Tuple
 
 from ceva_ros.ros import topics
