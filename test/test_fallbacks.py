@@ -14,7 +14,7 @@ Safe states and fallbacks of the timing controller, on the core and on the fault
 
 import json
 
-from ceva_ros.core import bench as bench_mod
+from ceva_ros.core import steps as steps_mod
 from ceva_ros.core.bench import Bench, INPUT_TIMEOUT_S, Scenario
 from ceva_ros.core.controller import ControllerConfig, TimingController
 from ceva_ros.core.ecu import EcuConfig, EcuTimingGenerator
@@ -123,7 +123,7 @@ def test_faulty_detector_makes_the_controller_hold_and_say_why():
 def test_without_the_monitor_a_delayed_detector_makes_the_improved_controller_early(
         monkeypatch):
     # the reference for the fallback above: the fault's known effect on a controller not told
-    monkeypatch.setattr(bench_mod, 'controller_degradation', lambda active: {})
+    monkeypatch.setattr(steps_mod, 'controller_degradation', lambda active: {})
     delay = make_fault('detector_delay', 'open_detector', SETTLED + 0.06, None, samples=3)
     rows = _bench(delay, cycles=16).cycles()
     assert rows[-1]['opening_error_ms'] == pytest.approx(-3.0, abs=1.0)

@@ -1,46 +1,51 @@
 """
 Damping identifier node: the model-reference gradient estimator of ``b_hat`` (eqs 6-12, Fig. 8).
 
-Wraps :class:`ceva_ros.core.identifier.DampingIdentifier`. Inputs: ``laser/lift`` (the measured
-lift ``x_m``) and ``servo/command`` (the known input). Output every sample: ``identifier/b_hat``.
+Runs the identifier's step (:class:`ceva_ros.core.steps.DampingIdentifierStep`, on
+:class:`ceva_ros.core.identifier.DampingIdentifier`), the same as the offline bench. Inputs:
+``laser/lift`` (the measured lift ``x_m``) and ``servo/command`` (the known input). Output
+every sample: ``identifier/b_hat``.
 """
 
 import sys
 
 from ceva_ros.core.identifier import IDENTIFIER_SPECS
-from ceva_ros.core.sensors import is_command_on
-from ceva_ros.core.wiring import make_identifier
-from ceva_ros.ros.base_node import CevaNode, JointOutput, run_node
+from ceva_ros.core.steps import make_step
+from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.signals import B_HAT_RANGE, bus_value, parse_command, parse_laser_lift
+from ceva_ros.ros.stepnode import ChannelWriter, StepNode
 
 
-class DampingIdentifierNode(CevaNode):
+class DampingIdentifierNode(StepNode):
     """The damping identifier of section 3.1."""
 
     block = 'damping_identifier'
 
     def __init__(self, node_name: str = 'damping_identifier', **kwargs):
         super().__init__(node_name, core_specs=IDENTIFIER_SPECS.values(), **kwargs)
-        self.core = make_identifier(self.params)
-        held = 'no adaptation (b_hat held) until it is back'
-        self.lift = self.add_input('laser_lift', parse_laser_lift, 0.0, safe_state=held)
-        self.command = self.add_input('servo_command', parse_command, 0.0, safe_state=held)
+        self.add_step_inputs(make_step(self.block, self.params, self.Ts),
+                             {'laser_lift': parse_laser_lift, 'servo_command': parse_command},
+                             safe_state='no adaptation (b_hat held) until it is back')
+        self.lift = self.inputs['laser_lift']
+        self.command = self.inputs['servo_command']
         self.out = JointOutput(self, 'b_hat')
-        self.last = None
+        self.write = ChannelWriter(self.out, ('b_hat', 'adapting'))
         self.start()
+
+    @property
+    def core(self):
+        """Return the step's :class:`ceva_ros.core.identifier.DampingIdentifier`."""
+        return self.step.core
+
+    @property
+    def last(self):
+        """Return the last output (:class:`ceva_ros.core.identifier.IdentifierOutput`)."""
+        return self.step.last
 
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: one update of eq (7) from the previous sample's lift and command."""
-        lost = self.faults.active and any(
-            inp.fault in self.faults.active for inp in (self.lift, self.command))
-        if lost and self.last is not None:  # no adaptation on stale values: b_hat held
-            out = self.last._replace(adapting=False)
-        else:
-            out = self.core.update(t, self.Ts, self.lift.value,
-                                   is_command_on(self.command.value))
-        self.last = out
-        self.out.position[0] = out.b_hat
-        self.out.position[1] = 1.0 if out.adapting else 0.0
+        out = self.run_step(k, t)
+        self.write((out.b_hat, 1.0 if out.adapting else 0.0))
         self.out.publish(k, bus_value(out.b_hat, *B_HAT_RANGE))
 
 

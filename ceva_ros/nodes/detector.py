@@ -1,7 +1,9 @@
 """
 Open / close detector node: the cheap elapsed-time detectors of Figure 11 (eq 15).
 
-Wraps :class:`ceva_ros.core.sensors.EventDetector`. Inputs: ``valve/state`` (the true lift: the
+Runs the detector's step (:class:`ceva_ros.core.steps.OpenDetectorStep` /
+:class:`~ceva_ros.core.steps.CloseDetectorStep`, on :class:`ceva_ros.core.sensors.EventDetector`),
+the same as the offline bench. Inputs: ``valve/state`` (the true lift: the
 detector is a contact on the real valve) and ``servo/command`` (its edges arm the detector).
 Outputs every sample: ``<kind>_detector/state``; on each completed measurement:
 ``<kind>_detector/event`` (``sensor_msgs/TimeReference``: header.stamp = detection sample,
@@ -10,15 +12,19 @@ time_ref = command edge sample). ``kind`` (read-only) is ``open`` or ``close``.
 
 import sys
 
-from ceva_ros.core.sensors import DETECTOR_SPECS, is_command_on
-from ceva_ros.core.wiring import make_detector
-from ceva_ros.ros.base_node import CevaNode, JointOutput, run_node
+from ceva_ros.core.sensors import DETECTOR_SPECS
+from ceva_ros.core.steps import make_step
+from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.codec import TimeReferenceCodec
 from ceva_ros.ros.signals import parse_command, parse_valve_lift
+from ceva_ros.ros.stepnode import ChannelWriter, StepNode
 from rclpy.parameter import Parameter
 
+#: The channels of ``<kind>_detector/state`` the node writes, in this order.
+STATE_CHANNELS = ('contact', 'elapsed_s', 'count', 'missed', 'event')
 
-class DetectorNode(CevaNode):
+
+class DetectorNode(StepNode):
     """One open or close detector (``kind`` parameter, read-only)."""
 
     def __init__(self, kind=None, node_name=None, **kwargs):
@@ -42,39 +48,35 @@ class DetectorNode(CevaNode):
             self.block = f'{self.kind}_detector'
             if self.group.private:
                 self.group.members = frozenset([self.block])
-        self.core = make_detector(self.params, self.kind)
         frozen = 'no measurement (contact state held, no event) until it is back'
-        self.lift = self.add_input('valve_state', parse_valve_lift, 0.0, safe_state=frozen)
-        self.command = self.add_input('servo_command', parse_command, 0.0, safe_state=frozen)
+        self.add_step_inputs(make_step(self.block, self.params, self.Ts),
+                             {'valve_state': parse_valve_lift, 'servo_command': parse_command},
+                             safe_state=frozen)
+        self.lift = self.inputs['valve_state']
+        self.command = self.inputs['servo_command']
         self.state_out = JointOutput(self, f'{self.kind}_detector_state')
+        self.write_state = ChannelWriter(self.state_out, STATE_CHANNELS)
         self.event_pub = self.add_output(f'{self.kind}_detector_event')
         self.event_codec = TimeReferenceCodec(self.fqn)  # source = this detector
-        self.last = None
         self.events_published = 0
         self.start()
+        self.step.faults = self.injected.host  # the switch's injected faults (its raw contact)
+
+    @property
+    def core(self):
+        """Return the step's :class:`ceva_ros.core.sensors.EventDetector`."""
+        return self.step.core
+
+    @property
+    def last(self):
+        """Return the last output (:class:`ceva_ros.core.sensors.DetectorOutput`)."""
+        return self.step.last
 
     def on_tick(self, k: int, t: float) -> None:
-        """Sample k: detector update on the previous sample's lift and command (eq 15)."""
-        lost = self.faults.active and any(
-            inp.fault in self.faults.active for inp in (self.lift, self.command))
-        if lost and self.last is not None:  # no measurement on stale values: state held
-            out = self.last._replace(event=False)
-        else:
-            on = is_command_on(self.command.value)
-            fs = self.injected.host
-            if fs:  # an injected fault of the switch acts on its raw contact
-                core = self.core
-                out = core.update_contact(
-                    t, self.Ts, fs.contact(t, self.Ts, core.condition(self.lift.value)), on)
-            else:
-                out = self.core.update(t, self.Ts, self.lift.value, on)
-        self.last = out
-        pos = self.state_out.position
-        pos[0] = 1.0 if out.contact else 0.0
-        pos[1] = out.elapsed_s if out.count > 0 else 0.0
-        pos[2] = float(out.count)
-        pos[3] = float(out.missed)
-        pos[4] = 1.0 if out.event else 0.0
+        """Sample k: the detector's step on the previous sample's lift and command (eq 15)."""
+        out = self.run_step(k, t)
+        self.write_state((1.0 if out.contact else 0.0, out.elapsed_s if out.count > 0 else 0.0,
+                          float(out.count), float(out.missed), 1.0 if out.event else 0.0))
         self.state_out.publish(k)
         if out.event:
             tb = self.timebase

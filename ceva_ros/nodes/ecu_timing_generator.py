@@ -1,24 +1,29 @@
 """
 ECU timing generator node: the desired valve command ``v`` of eq (13), previewed ``L`` ahead.
 
-Wraps :class:`ceva_ros.core.ecu.EcuTimingGenerator`. No inputs (the engine speed ``rpm`` is a
-parameter that may change at run time). Output every sample: ``ecu/desired`` (the preview
-``v_desired(k + L)`` and the schedule of the previewed cycle, sample indices on the wire frame).
+Runs the ECU's step (:class:`ceva_ros.core.steps.EcuTimingGeneratorStep`, on
+:class:`ceva_ros.core.ecu.EcuTimingGenerator`), the same as the offline bench. No inputs (the
+engine speed ``rpm`` is a parameter that may change at run time). Output every sample:
+``ecu/desired`` (the preview ``v_desired(k + L)`` and the schedule of the previewed cycle,
+sample indices on the wire frame).
 """
 
 import sys
 
 from ceva_ros.core.ecu import check_pulse_width, ECU_SPECS
-from ceva_ros.core.wiring import make_ecu
-from ceva_ros.ros.base_node import CevaNode, JointOutput, run_node
+from ceva_ros.core.steps import make_step
+from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.signals import COMMAND_MAX_V
-from ceva_ros.ros.topics import ECU_DESIRED
+from ceva_ros.ros.stepnode import ChannelWriter, StepNode
 
 _FIXED = ('sample_time_s',)
-_I = {name: ECU_DESIRED.index(name) for name in ECU_DESIRED.channels}
+#: The channels of ``ecu/desired`` the node writes, in this order.
+DESIRED_CHANNELS = ('v_desired_preview', 'preview_samples', 'cycle_index',
+                    'open_command_sample', 'close_command_sample', 'desired_open_sample',
+                    'desired_close_sample', 'rpm')
 
 
-class EcuTimingGeneratorNode(CevaNode):
+class EcuTimingGeneratorNode(StepNode):
     """The ECU / valve timing generator of Figure 11."""
 
     block = 'ecu_timing_generator'
@@ -26,15 +31,26 @@ class EcuTimingGeneratorNode(CevaNode):
     def __init__(self, node_name: str = 'ecu_timing_generator', **kwargs):
         specs = [s for s in ECU_SPECS.values() if s.name not in _FIXED]
         super().__init__(node_name, core_specs=specs, settable=('rpm',), **kwargs)
-        self.core = make_ecu(self.params, self.Ts)
-        self.rpm = self.params['rpm']
+        self.add_step_inputs(make_step(self.block, self.params, self.Ts), {})
+        self.step.rpm = self.params['rpm']
         self.out = JointOutput(self, 'ecu_desired')
+        self.write = ChannelWriter(self.out, DESIRED_CHANNELS)
         self.start()
+
+    @property
+    def core(self):
+        """Return the step's :class:`ceva_ros.core.ecu.EcuTimingGenerator`."""
+        return self.step.core
+
+    @property
+    def rpm(self) -> float:
+        """Return the engine speed the next cycle of the preview takes (rev/min)."""
+        return self.step.rpm
 
     def on_parameter(self, name, value) -> None:
         """``rpm`` at run time: takes effect at the next cycle boundary of the preview."""
         if name == 'rpm':
-            self.rpm = value
+            self.step.rpm = value
 
     def check_parameter(self, name, value) -> None:
         """``rpm`` at run time: refused unless the desired pulse still lasts a sample (eq 13)."""
@@ -43,18 +59,15 @@ class EcuTimingGeneratorNode(CevaNode):
             check_pulse_width(value, cfg.open_deg, cfg.close_deg, self.Ts)
 
     def on_tick(self, k: int, t: float) -> None:
-        """Sample k: the preview of sample k + L (eq 13)."""
-        out = self.core.update(t, self.Ts, self.rpm)
-        p = self.out.position
+        """Sample k: the preview of sample k + L (eq 13), sample indices on the wire frame."""
+        out = self.run_step(k, t)
         w = self.k_origin
-        p[_I['v_desired_preview']] = COMMAND_MAX_V if out.preview_on else 0.0
-        p[_I['preview_samples']] = float(out.preview_sample - out.sample)
-        p[_I['cycle_index']] = float(out.cycle_index)
-        p[_I['open_command_sample']] = float(out.desired_open_cmd_sample + w)
-        p[_I['close_command_sample']] = float(out.desired_close_cmd_sample + w)
-        p[_I['desired_open_sample']] = float(out.desired_open_event_sample + w)
-        p[_I['desired_close_sample']] = float(out.desired_close_event_sample + w)
-        p[_I['rpm']] = out.rpm
+        self.write((COMMAND_MAX_V if out.preview_on else 0.0,
+                    float(out.preview_sample - out.sample), float(out.cycle_index),
+                    float(out.desired_open_cmd_sample + w),
+                    float(out.desired_close_cmd_sample + w),
+                    float(out.desired_open_event_sample + w),
+                    float(out.desired_close_event_sample + w), out.rpm))
         self.out.publish(k)
 
 
