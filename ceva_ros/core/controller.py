@@ -89,19 +89,114 @@ advances are bounded by ``improved_max_advance_s`` (the ECU's ``max_advance_s``,
 
 from dataclasses import dataclass, field
 import math
-from typing import Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 from ceva_ros.core.ecu import EcuConfig, EcuOutput
 from ceva_ros.core.paramspec import ParamSpec, spec_table, SpecConfig
 from ceva_ros.core.sensors import DetectorOutput
 
-MODES = ('open-loop', 'paper-identified', 'paper-sensorless', 'improved')
 FALLBACKS = ('hold', 'open-loop')
-#: The inputs (blocks) each mode needs; lost or faulty, the controller falls back.
-NEEDS = {'open-loop': (), 'paper-identified': ('damping_identifier',),
-         'paper-sensorless': ('open_detector', 'close_detector'),
-         'improved': ('open_detector', 'close_detector')}
 TABLE_TOLERANCE = 1e-9
+
+
+def _late_mean(late_open: Optional[float], late_close: Optional[float]) -> Optional[float]:
+    """Return the mean of the latenesses measured (None: none)."""
+    values = [v for v in (late_open, late_close) if v is not None]
+    return sum(values) / len(values) if values else None
+
+
+def _late_max(late_open: Optional[float], late_close: Optional[float]) -> Optional[float]:
+    """Return the larger of the latenesses measured (None: none)."""
+    values = [v for v in (late_open, late_close) if v is not None]
+    return max(values) if values else None
+
+
+#: How ``paper-sensorless`` combines the opening and closing lateness (-E_timing, eq 15) of
+#: the measurements since the last update (``sensorless_combine``): ``(open, close) -> x``.
+COMBINE: Dict[str, Callable[[Optional[float], Optional[float]], Optional[float]]] = {
+    'mean': _late_mean,
+    'max': _late_max,
+    'open': lambda late_open, late_close: late_open,
+    'close': lambda late_open, late_close: late_close,
+}
+
+
+@dataclass(frozen=True)
+class ControlMode:
+    """
+    One controller mode: the inputs it needs, whether the rpm limit holds it, its update.
+
+    ``update(controller, b_hat, fresh_open, fresh_close)`` runs at the cycle update (the
+    controller's ``_cycle_update``, once per pulse) and sets K and the advances ``k_open`` /
+    ``k_close`` of the controller's state; ``fresh_*`` are the measurements since the last
+    update (``(lateness, event error, advance of the measured pulse)``, or None). ``needs``: the
+    inputs (blocks) it needs (lost or faulty: the controller falls back); ``rpm_limited``: K is
+    held at 0 above ``rpm_limit`` (section 3.2).
+    """
+
+    name: str
+    needs: Tuple[str, ...]
+    rpm_limited: bool
+    update: Callable
+    description: str
+
+
+def _paper_advances(ctl) -> None:
+    """Eq (14) with a_open = a_close = K: both edges advanced by K steps."""
+    st = ctl.state
+    st.k_open = st.k_close = st.k * ctl.config.advance_per_k_samples
+
+
+def _open_loop(ctl, b_hat, fresh_open, fresh_close) -> None:
+    ctl.state.k = 0
+    _paper_advances(ctl)
+
+
+def _paper_identified(ctl, b_hat, fresh_open, fresh_close) -> None:
+    cfg = ctl.config
+    if b_hat is not None and math.isfinite(b_hat):
+        ctl._paper_update(float(b_hat), cfg.b_table, cfg.b_hysteresis, (fresh_open, fresh_close))
+    _paper_advances(ctl)
+
+
+def _paper_sensorless(ctl, b_hat, fresh_open, fresh_close) -> None:
+    cfg = ctl.config
+    x = COMBINE[cfg.sensorless_combine](None if fresh_open is None else fresh_open[0],
+                                        None if fresh_close is None else fresh_close[0])
+    if x is not None:
+        ctl._paper_update(x, cfg.e_table_s, cfg.e_hysteresis_s, (fresh_open, fresh_close))
+    _paper_advances(ctl)
+
+
+def _improved(ctl, b_hat, fresh_open, fresh_close) -> None:
+    cfg = ctl.config
+    st = ctl.state
+    lo, hi = -cfg.improved_max_retard_samples, cfg.improved_max_advance_samples
+    sat_open = sat_close = False
+    if fresh_open is not None:
+        st.s_open, sat_open = ctl._integrate(st.s_open, fresh_open, lo, hi)
+    if fresh_close is not None:
+        st.s_close, sat_close = ctl._integrate(st.s_close, fresh_close, lo, hi)
+    if fresh_open is not None or fresh_close is not None:
+        st.saturated = sat_open or sat_close
+    st.k_open = round_half_up(st.s_open)
+    st.k_close = round_half_up(st.s_close)
+    st.k = round_half_up(0.5 * (st.k_open + st.k_close))
+
+
+#: The controller modes (``mode``), by name: the registry the controller takes its mode from.
+CONTROL_MODES: Dict[str, ControlMode] = {m.name: m for m in (
+    ControlMode('open-loop', (), True, _open_loop, 'K = 0: the desired command as it is'),
+    ControlMode('paper-identified', ('damping_identifier',), True, _paper_identified,
+                'K from b_hat (eq 10) with Table 2'),
+    ControlMode('paper-sensorless', ('open_detector', 'close_detector'), True,
+                _paper_sensorless, 'K from the lateness -E_timing (eq 15) with Table 2'),
+    ControlMode('improved', ('open_detector', 'close_detector'), False, _improved,
+                'separate opening and closing advances, integrators on the event errors'),
+)}
+MODES = tuple(CONTROL_MODES)
+#: The inputs (blocks) each mode needs; lost or faulty, the controller falls back.
+NEEDS = {m.name: m.needs for m in CONTROL_MODES.values()}
 #: The ECU's default preview L and advance bound (:func:`ceva_ros.core.ecu.preview_bounds`).
 _ECU_DEFAULT = EcuConfig()
 #: Build a NamedTuple from a tuple of its fields without its Python-level ``__new__`` (hot path).
@@ -133,7 +228,7 @@ CONTROLLER_SPECS = spec_table([
               'consecutive updates a new K must be asked for before it is taken', low=1.0),
     ParamSpec('sensorless_combine', 'mean', '1',
               'how paper-sensorless combines opening and closing lateness',
-              choices=('mean', 'max', 'open', 'close')),
+              choices=tuple(COMBINE)),
     ParamSpec('improved_max_advance_s', _ECU_DEFAULT.max_advance_s, 's',
               "largest advance of the improved mode (the ECU's max_advance_s)", low=0.0),
     ParamSpec('improved_max_retard_s', 12e-3, 's', 'largest retard of the improved mode',
@@ -530,7 +625,8 @@ class TimingController:
         cfg = self.config
         fresh_open, fresh_close = st.fresh_open, st.fresh_close
         st.fresh_open = st.fresh_close = None
-        if rpm > cfg.rpm_limit and cfg.mode != 'improved':
+        mode = CONTROL_MODES[cfg.mode]
+        if rpm > cfg.rpm_limit and mode.rpm_limited:
             st.rpm_limited = True
             st.saturated = False
             st.k = st.k_open = st.k_close = 0
@@ -545,33 +641,7 @@ class TimingController:
             return
         if st.k_saved is not None:
             st.k, st.k_saved = st.k_saved, None
-        if cfg.mode == 'open-loop':
-            st.k = 0
-        elif cfg.mode == 'paper-identified':
-            if b_hat is not None and math.isfinite(b_hat):
-                self._paper_update(float(b_hat), cfg.b_table, cfg.b_hysteresis,
-                                   (fresh_open, fresh_close))
-        elif cfg.mode == 'paper-sensorless':
-            late_open = None if fresh_open is None else fresh_open[0]
-            late_close = None if fresh_close is None else fresh_close[0]
-            x = _combine(late_open, late_close, cfg.sensorless_combine)
-            if x is not None:
-                self._paper_update(x, cfg.e_table_s, cfg.e_hysteresis_s,
-                                   (fresh_open, fresh_close))
-        if cfg.mode != 'improved':
-            st.k_open = st.k_close = st.k * cfg.advance_per_k_samples
-            return
-        lo, hi = -cfg.improved_max_retard_samples, cfg.improved_max_advance_samples
-        sat_open = sat_close = False
-        if fresh_open is not None:
-            st.s_open, sat_open = self._integrate(st.s_open, fresh_open, lo, hi)
-        if fresh_close is not None:
-            st.s_close, sat_close = self._integrate(st.s_close, fresh_close, lo, hi)
-        if fresh_open is not None or fresh_close is not None:
-            st.saturated = sat_open or sat_close
-        st.k_open = round_half_up(st.s_open)
-        st.k_close = round_half_up(st.s_close)
-        st.k = round_half_up(0.5 * (st.k_open + st.k_close))
+        mode.update(self, b_hat, fresh_open, fresh_close)
 
     # -- sample -------------------------------------------------------------------------------
     def _inputs_bad(self, detector_open, detector_close, b_hat,
@@ -626,7 +696,8 @@ class TimingController:
                 bad = self._inputs_bad(detector_open, detector_close, b_hat, degraded)
             if not st.b_hat_seen and b_hat == b_hat:
                 st.b_hat_seen = True
-            needed = tuple(n for n in NEEDS[cfg.mode] if n in bad) if bad else ()
+            needed = tuple(n for n in CONTROL_MODES[cfg.mode].needs if n in bad) \
+                if bad else ()
             fallback = cfg.fallback if needed else ''
             if fallback != st.fallback or (needed and st.fallback_reason != needed):
                 st.fallback = fallback
@@ -755,18 +826,3 @@ class TimingController:
             if b is not None and k < b < until:
                 until = b
         st.cmd_on, st.cmd_from, st.cmd_until = on, k, until
-
-
-def _combine(late_open: Optional[float], late_close: Optional[float],
-             how: str) -> Optional[float]:
-    """Combine the opening and closing lateness (-E_timing) of paper-sensorless."""
-    if how == 'open':
-        return late_open
-    if how == 'close':
-        return late_close
-    values = [v for v in (late_open, late_close) if v is not None]
-    if not values:
-        return None
-    if how == 'max':
-        return max(values)
-    return sum(values) / len(values)

@@ -54,7 +54,7 @@ unusable (its fallback of :mod:`ceva_ros.core.controller`).
 from collections import deque
 from dataclasses import dataclass
 import math
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 from ceva_ros.core.paramspec import ParamSpec, spec_table, SpecConfig
 
@@ -738,36 +738,76 @@ class SensorMonitor:
 CONTROLLER_INPUTS = ('open_detector', 'close_detector', 'damping_identifier')
 
 
+def _named_detector(name: str) -> Tuple[str, ...]:
+    """Return the detector a fault name starts with (``open_...`` -> ``open_detector``)."""
+    return (name.split('_', 1)[0] + '_detector',)
+
+
+@dataclass(frozen=True)
+class Degradation:
+    """
+    Which monitor faults make which controller inputs unusable: one rule of :data:`DEGRADES`.
+
+    A fault name matching ``prefixes`` (or equal to one of ``names``) is decided by the first
+    such rule: it degrades ``inputs(name)`` when it ends with one of ``suffixes`` (empty: any
+    ending), else nothing.
+    """
+
+    prefixes: Tuple[str, ...]
+    inputs: Callable[[str], Tuple[str, ...]]
+    suffixes: Tuple[str, ...] = ()
+    names: Tuple[str, ...] = ()
+
+    def matches(self, name: str) -> bool:
+        """Return True when this rule decides ``name``."""
+        return name in self.names or (bool(self.prefixes) and name.startswith(self.prefixes))
+
+    def degrades(self, name: str) -> Tuple[str, ...]:
+        """Return the controller inputs ``name`` makes unusable (decided by this rule)."""
+        if self.suffixes and not name.endswith(self.suffixes):
+            return ()
+        return self.inputs(name)
+
+
+def _identifier(name: str) -> Tuple[str, ...]:
+    """Return the damping identifier (its input x_m or its output b_hat is at fault)."""
+    return ('damping_identifier',)
+
+
+def _both_detectors(name: str) -> Tuple[str, ...]:
+    """Return both detectors (a valve that does not move: no timing information)."""
+    return ('open_detector', 'close_detector')
+
+
+#: The rules of :func:`controller_degradation`, first match decides: detector faults and a lost
+#: detector state wire -> that detector (dropped, delayed or duplicated detector messages are
+#: harmless: a detector state carries its measurement count and elapsed time); laser faults
+#: (the identifier's input x_m, eqs 6-12), a lost or delayed laser wire and a lost ``b_hat``
+#: wire -> the identifier; ``valve_no_response`` -> both detectors (a missed event of a valve
+#: that does not move is no timing information).
+DEGRADES: Tuple[Degradation, ...] = (
+    Degradation(('open_detector_state_', 'close_detector_state_'), _named_detector,
+                ('_lost',)),
+    Degradation(('open_detector_', 'close_detector_'), _named_detector),
+    Degradation(('laser_lift_',), _identifier, ('_lost', '_delayed')),
+    Degradation(('laser_',), _identifier),
+    Degradation((), _identifier, names=('b_hat_lost',)),
+    Degradation((), _both_detectors, names=('valve_no_response',)),
+)
+
+
 def controller_degradation(active: Mapping[str, str]) -> Dict[str, str]:
     """
     Map active monitor faults to the timing controller inputs they make unusable.
 
-    Detector faults (``open_detector_*`` / ``close_detector_*``) and a lost detector state wire
-    -> that detector; ``valve_no_response`` -> both detectors (a missed event of a valve that
-    does not move is no timing information); laser faults (the identifier's input ``x_m``, eqs
-    6-12), a lost or delayed laser wire and a lost ``b_hat`` wire -> ``damping_identifier``.
-    Dropped, delayed or duplicated detector and ``b_hat`` messages are harmless (a detector
-    state carries its measurement count and elapsed time) and change nothing. Returns
-    ``{input: reason}``.
+    The rules are :data:`DEGRADES`. Returns ``{input: reason}``, the reason naming the faults
+    (the controller falls back, :mod:`ceva_ros.core.controller`).
     """
     out: Dict[str, List[str]] = {}
-    for name, text in active.items():
-        target = None
-        if name.startswith(('open_detector_state_', 'close_detector_state_')):
-            if name.endswith('_lost'):
-                target = name.split('_', 1)[0] + '_detector'
-        elif name.startswith(('open_detector_', 'close_detector_')):
-            target = name.split('_', 1)[0] + '_detector'
-        elif name.startswith('laser_lift_'):
-            if name.endswith(('_lost', '_delayed')):
-                target = 'damping_identifier'
-        elif name.startswith('laser_'):
-            target = 'damping_identifier'
-        elif name == 'b_hat_lost':
-            target = 'damping_identifier'
-        elif name == 'valve_no_response':
-            out.setdefault('open_detector', []).append(name)
-            target = 'close_detector'
-        if target is not None:
-            out.setdefault(target, []).append(name)
+    for name in active:
+        for rule in DEGRADES:
+            if rule.matches(name):
+                for target in rule.degrades(name):
+                    out.setdefault(target, []).append(name)
+                break
     return {t: ', '.join(names) for t, names in out.items()}
