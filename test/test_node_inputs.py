@@ -82,7 +82,7 @@ def now_k():
 def test_refusal_paths_of_every_input_in_real_time(make_node, name, key):
     node = make_node(name)
     inp = node.inputs[key]
-    deliver = inp._on_dds
+    deliver = inp._on_raw
     k = now_k()
     deliver(good_bytes(key, k - 100))  # 100 ms old: older than input_timeout_s (20 ms)
     assert inp.refused == {'stale': 1} and inp.accepted == 0
@@ -109,9 +109,9 @@ def test_refusal_paths_of_every_input_in_real_time(make_node, name, key):
 def test_ahead_of_the_lockstep_clock_is_refused_too(make_node, name, key):
     node = make_node(name, lockstep=True, start_at_s=-1.0)
     inp = node.inputs[key]
-    inp._on_dds(good_bytes(key, 0))
-    inp._on_dds(good_bytes(key, 30_000))  # far ahead of the group's next sample (0)
-    inp._on_dds(good_bytes(key, 1))
+    inp._on_raw(good_bytes(key, 0))
+    inp._on_raw(good_bytes(key, 30_000))  # far ahead of the group's next sample (0)
+    inp._on_raw(good_bytes(key, 1))
     assert inp.accepted == 2 and inp.refused == {'ahead of clock': 1} and inp.sample == 1
 
 
@@ -129,7 +129,7 @@ def test_a_process_started_plainly_into_a_running_lockstep_graph_is_told_how_to_
     node.group.start()
     assert node.group.next_sample() == 1  # the first sample ran at once, the next waits
     for key in inputs_of('open_detector'):
-        node.inputs[key]._on_dds(good_bytes(key, 30_000))
+        node.inputs[key]._on_raw(good_bytes(key, 30_000))
     assert node.inputs['valve_state'].refused == {'ahead of clock': 1}
     node.check_stall()
     assert 'lockstep_stalled' not in node.faults.active  # not yet: 5 s of waiting
@@ -142,7 +142,7 @@ def test_a_process_started_plainly_into_a_running_lockstep_graph_is_told_how_to_
     node.check_stall()
     assert 'start_sample' not in node.faults.active['lockstep_stalled']
     for key in inputs_of('open_detector'):
-        node.inputs[key]._on_dds(good_bytes(key, 0))
+        node.inputs[key]._on_raw(good_bytes(key, 0))
     assert node.group.next_sample() == 2  # sample 1 ran
     node.check_stall()
     assert 'lockstep_stalled' not in node.faults.active
@@ -169,7 +169,7 @@ def test_no_message_escapes_a_handler(make_node, name, key, data):
         js.header.stamp.sec, js.header.stamp.nanosec = divmod(k * TS_NS, 10 ** 9)
         js.header.stamp.sec = js.header.stamp.sec % 2 ** 31
         msg = serialize_message(js)
-    inp._on_dds(msg)
+    inp._on_raw(msg)
     assert inp.accepted + inp.refused_total == before + 1
     for _, value, _k in inp.buffer:  # what was accepted is usable
         if isinstance(value, float):

@@ -157,7 +157,7 @@ def test_a_stall_of_the_receiver_itself_is_not_a_lost_command(graph):
     k = time.time_ns() // TS_NS
 
     def deliver(k):
-        plant.command._on_dds(codec.pack(*divmod(k * TS_NS, 10 ** 9), (), (), (12.0,)))
+        plant.command._on_raw(codec.pack(*divmod(k * TS_NS, 10 ** 9), (), (), (12.0,)))
 
     deliver(k)
     plant.tick(k + 1, fake[0])
@@ -207,7 +207,7 @@ def test_an_input_that_never_arrives_is_a_fault_after_the_grace_and_clears_on_ar
     assert 'since this node started' in text and 'servo/command' in text, text
     codec = JointCodec(('servo_valve',), ('effort',))
     k = k0 + grace + 5
-    plant.command._on_dds(codec.pack(*divmod((k - 1) * TS_NS, 10 ** 9), (), (), (0.0,)))
+    plant.command._on_raw(codec.pack(*divmod((k - 1) * TS_NS, 10 ** 9), (), (), (0.0,)))
     plant.tick(k, fake[0] + (grace + 5) * TS_NS)
     assert 'servo_command_lost' not in plant.faults.active
 

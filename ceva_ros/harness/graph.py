@@ -29,6 +29,9 @@ START_DELAY_S = 0.5
 #: graph of the domain to show up in discovery (a lockstep run that shares its names with
 #: another is refused; the run is checked again when it ends).
 CLASH_SETTLE_S = 0.5
+#: Lockstep: a run's result is taken no sooner than this long (s) after this process joined the
+#: domain, so that another graph sharing its names has had discovery's first rounds to show.
+CLASH_FINAL_S = 1.0
 
 
 def node_params(scenario: Scenario, mode: str, reference=None) -> Dict[str, Dict[str, Any]]:
@@ -489,8 +492,13 @@ class Graph:
             self.logs.add(self.group.sample_log)
         if progress is not None:
             progress(n, n)
-        if self.lockstep:
-            self._refuse_clashes()  # a lockstep run shared with another graph is no result
+        if self.lockstep:  # a lockstep run shared with another graph is no result; a short
+            # run looks as long as discovery's first rounds take to show another graph
+            from ceva_ros.ros.timesource import spin_until
+            left = CLASH_FINAL_S - (time.monotonic() - self._joined)
+            if left > 0:
+                spin_until(self.executor, lambda: bool(self.clashes()), left)
+            self._refuse_clashes()
         self.samples_run = n
         self.wall_s = time.monotonic() - t0
         self._phase(f'ran {n} samples in {self.wall_s:.2f} s')

@@ -30,6 +30,7 @@ from ceva_ros.ros.group import GROUP_PARAMS, ProcessGroup
 from ceva_ros.ros.params import SpecParameters
 from ceva_ros.ros.runner import run_node, tune_gc
 from ceva_ros.ros.timebase import NS_PER_S, stamp_ns, stamp_of, Timebase
+from ceva_ros.ros.timemode import time_mode
 from ceva_ros.ros.wires import Input, JointOutput
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
@@ -133,11 +134,13 @@ class CevaNode(Node):
         self.timebase = Timebase(self.params['Ts'])
         self.Ts: float = self.timebase.Ts
         self.ts_ns: int = self.timebase.ts_ns
-        self.lockstep: bool = self.params['lockstep']
+        #: real time or lockstep (:mod:`ceva_ros.ros.timemode`), chosen once
+        self.mode = time_mode(self.params['lockstep'])
+        self.lockstep: bool = self.mode.lockstep
         self.input_timeout_ns = int(self.params['input_timeout_s'] * NS_PER_S)
         self.late_margin_ns = int(self.params['late_tick_margin_s'] * NS_PER_S)
         self.ahead_ns = int(self.params['max_stamp_ahead_s'] * NS_PER_S)
-        if self.lockstep:
+        if self.mode.sim_time:
             self.set_parameters([Parameter('use_sim_time', value=True)])
         self.fqn = self.get_fully_qualified_name()
         self.inputs: Dict[str, Input] = {}
@@ -225,12 +228,12 @@ class CevaNode(Node):
         self._started = True
         self._params.running = True
         self.injected = NodeFaults(self)
-        lockstep = self.lockstep
         timeout = max(1, int(round(self.input_timeout_ns / self.ts_ns)))
         for inp in self.inputs.values():
-            # the wire monitor: cross-process wires in lockstep (exact there: real time has
-            # its late samples counted instead), and any wire with injected faults
-            if (lockstep and not inp.local) or inp.wire_faults is not None:
+            # the wire monitor: as the time mode says (cross-process wires in lockstep, exact
+            # there: real time has its late samples counted instead), and any wire with
+            # injected faults
+            if self.mode.monitors_wire(inp) or inp.wire_faults is not None:
                 inp.monitor = WireMonitor(inp.topic.key, WireMonitorConfig(
                     timeout_samples=timeout))
         if self.group.private:
@@ -263,9 +266,7 @@ class CevaNode(Node):
         Lockstep: True once the input's publisher delivered a sample (the value is then exactly
         the one stamped ``k - 1``). Real time: a good message arrived within ``input_timeout_s``.
         """
-        if self.lockstep:
-            return inp.value_sample is not None
-        return inp.fresh(self.tick_steady_ns)
+        return self.mode.is_fresh(self, inp)
 
     def on_parameter(self, name: str, value: Any) -> None:
         """Apply an accepted run-time parameter change (override for node parameters)."""
@@ -302,17 +303,7 @@ class CevaNode(Node):
         lockstep the clock is the group's next sample, and a producer may lead it by the
         lockstep window), or, in real time, older than ``input_timeout_s`` ('stale').
         """
-        if self.lockstep:
-            nxt = self.group.next_sample()  # None while the group joins a running graph
-            if nxt is not None and \
-                    k > nxt + self.group.window + 2 + self.ahead_ns // self.ts_ns:
-                raise InputRefused('ahead of clock')
-            return
-        now = time.time_ns()
-        if ns - now > self.ahead_ns:
-            raise InputRefused('ahead of clock')
-        if now - ns > self.input_timeout_ns:
-            raise InputRefused('stale')
+        self.mode.check_stamp(self, k, ns)
 
     def ready(self, k: int) -> bool:
         """Lockstep: True when every required input's sample ``k - 1`` has arrived."""
@@ -330,13 +321,7 @@ class CevaNode(Node):
         ``steady_ns``: when the group's sample started (every node of a group accounts the
         period of the one sample clock that drives it).
         """
-        if self._last_tick_steady is not None and not self.lockstep:
-            dev = steady_ns - self._last_tick_steady - self.ts_ns
-            if len(self._period_dev_ns) < 100_000:
-                self._period_dev_ns.append(abs(dev))
-            self.period_hist.add(abs(dev))
-            if dev > self.late_margin_ns:
-                self.late_ticks += 1
+        self.mode.account_tick(self, steady_ns)
         if self.k is not None and k > self.k + 1:
             self.skipped_samples += k - self.k - 1
         self._last_tick_steady = steady_ns
@@ -347,22 +332,9 @@ class CevaNode(Node):
         if self.k_origin is None:
             self.k_origin = k
             self.first_tick_steady_ns = steady_ns
-        lockstep = self.lockstep
         for inp in self.inputs.values():
             inp.take(k)
-            if not lockstep:
-                fresh = inp.fresh(steady_ns)
-                if fresh != inp.was_fresh:
-                    if fresh:
-                        self.faults.clear(inp.fault)
-                    elif inp.received_ns is not None:  # it arrived once: lost now
-                        inp.stale_events += 1
-                        self.faults.set(inp.fault, inp.lost_text())
-                elif not fresh and inp.fault not in self.faults.active and \
-                        inp.never_arrived(steady_ns):  # cleared as above when it arrives
-                    inp.stale_events += 1
-                    self.faults.set(inp.fault, inp.lost_text(never=True))
-                inp.was_fresh = fresh
+        self.mode.watch_inputs(self, steady_ns)
         t = (k - self.k_origin) * self.Ts
         injected = self.injected
         if injected is not None:
@@ -419,7 +391,7 @@ class CevaNode(Node):
         new_refused, new_late = refused - self._diag_refused, late - self._diag_late
         self._diag_refused, self._diag_late = refused, late
         group = self.group
-        nxt = group.next_sample() if self.lockstep else None
+        nxt, waiting = self.mode.snapshot(self)
         return NodeSnapshot(
             fqn=self.fqn, namespace=self.get_namespace(), lockstep=self.lockstep,
             group=','.join(group.member_names()), Ts=self.timebase.Ts, k=self.k,
@@ -433,9 +405,7 @@ class CevaNode(Node):
             tick_errors=self.tick_errors, inputs=inputs,
             published=tuple((out.topic.name, out.published) for out in self.outputs.values()
                             if getattr(out, 'published', None) is not None),
-            lockstep_next_sample=(None if not self.lockstep else
-                                  'joining' if nxt is None else str(nxt)),
-            lockstep_waiting_for=tuple(group.waiting_for()) if self.lockstep else (),
+            lockstep_next_sample=nxt, lockstep_waiting_for=waiting,
             extra=tuple(self.extra_diagnostics()))
 
     def diagnostic_status(self):
@@ -467,13 +437,7 @@ class CevaNode(Node):
             self.set_fault('duplicate_node', f'another node is named {self.fqn}')
         else:
             self.clear_fault('duplicate_node')
-        if self.lockstep:
-            clocks = self.count_publishers(topics.topic('clock').name)
-            if clocks > 1:
-                self.set_fault('second_lockstep_graph', f'{clocks} publishers of /clock: '
-                               'another lockstep graph in this ROS domain')
-            else:
-                self.clear_fault('second_lockstep_graph')
+        self.mode.check_graph(self)
 
     def check_stall(self) -> None:
         """
@@ -484,7 +448,7 @@ class CevaNode(Node):
         inputs; cleared when the sample runs. Checked every diagnostics period.
         """
         clock = self.group.clock
-        if not self.lockstep or clock is None:
+        if clock is None:
             return
         k = self.group.next_sample()
         now = time.monotonic_ns()
@@ -513,8 +477,7 @@ class CevaNode(Node):
     def publish_diagnostics(self) -> None:
         """Publish the DiagnosticArray on /diagnostics."""
         try:
-            self.check_clashes()
-            self.check_stall()
+            self.check_clashes()  # (and the time mode's own checks: the lockstep stall)
             arr = DiagnosticArray()
             arr.header.stamp = self.get_clock().now().to_msg()
             arr.status = [self.diagnostic_status()]

@@ -20,8 +20,7 @@ from ceva_ros.core.wiring import outputs_of, WIRES
 
 #: The parameters of the process group (every member must agree).
 GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',
-                'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s',
-                'sample_log_dir')
+                'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s')
 
 
 class ProcessGroup:
@@ -89,7 +88,7 @@ class ProcessGroup:
                     self._polling = polling
                 self.input_arrived()
             entry[0] = node.create_subscription(topic.msg_type, topic.name, deliver,
-                                                topic.sub_qos(node.lockstep), raw=raw)
+                                                node.mode.sub_qos(topic), raw=raw)
             self.subscriptions[resolved] = entry
             if self.sample_log is not None and raw:
                 entry[3] = self.sample_log.taken(topic.key).append
@@ -148,9 +147,14 @@ class ProcessGroup:
         return self.nodes[0]
 
     @property
+    def mode(self):
+        """Return the time mode of the group (:mod:`ceva_ros.ros.timemode`): its host's."""
+        return self.host.mode
+
+    @property
     def lockstep(self) -> bool:
         """Return True for a lockstep group."""
-        return bool(self.host.lockstep)
+        return self.host.mode.lockstep
 
     @property
     def k0(self) -> int:
@@ -170,7 +174,6 @@ class ProcessGroup:
 
         Raises ValueError naming the parameter and the nodes when members disagree.
         """
-        from ceva_ros.ros.timesource import make_sample_clock
         if not self.nodes:
             raise ValueError('a process group needs at least one node')
         if self.clock is not None:
@@ -193,7 +196,7 @@ class ProcessGroup:
             name = ','.join(self.member_names())
             self.keep_log(SampleLog(name, os.path.join(
                 where, f'{host.get_name()}.{os.getpid()}.samples')))
-        self.clock = make_sample_clock(self)
+        self.clock = host.mode.make_clock(self)
         if self._start_at is not None:
             self.clock.set_start(self._start_at)
         self.clock.start()

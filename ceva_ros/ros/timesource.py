@@ -1,7 +1,7 @@
 """
 The sample clock of a process group: one strategy per way of running time.
 
-:func:`make_sample_clock` chooses once, from the group's ``lockstep`` parameter:
+:mod:`ceva_ros.ros.timemode` chooses once, from the group's ``lockstep`` parameter:
 
 * :class:`RealtimeClock`: the wall clock. Sample ``k`` runs at ``k * Ts`` of the system clock
   (every process of a machine shares the grid), the ``ros2_control`` controller-manager way:
@@ -421,8 +421,3 @@ def spin_until(executor, condition, timeout_s: float, step_s: float = 0.01) -> b
             return bool(condition())
         executor.spin_until_future_complete(_NEVER, timeout_sec=step_s)
     return True
-
-
-def make_sample_clock(group) -> SampleClock:
-    """Return the sample clock of a group: lockstep or real time, by its ``lockstep`` parameter."""
-    return LockstepClock(group) if group.lockstep else RealtimeClock(group)

@@ -24,7 +24,6 @@ anything outside the group subscribes, through DDS as an ordinary ``sensor_msgs/
 """
 
 from collections import deque
-import time
 from typing import Any, Callable, Dict, Optional
 
 from ceva_ros.core.wiring import WIRES
@@ -100,14 +99,16 @@ class Input:
         self.resolved = node.resolve_topic_name(self.topic.name)
         #: In-process: the producing block is a member of the node's process group.
         self.local = node.group.produces(self.topic.key)
-        self._lockstep = node.lockstep
+        self._mode = node.mode
         #: the input decodes as the topic's canonical decoder does (takes a bus value as is)
         self._canonical = CANONICAL.get(key) is parse
         if self.local:
             node.group.bus.subscribe(self.resolved, self._on_bus)
-        else:  # one DDS subscription per topic and process, shared by its inputs
+        else:  # one DDS subscription per topic and process, shared by its inputs: raw CDR
+            # bytes when the topic has a codec, else message objects
+            raw = self.codec is not None
             self.subscription = node.group.dds_subscribe(
-                node, self.topic, self.resolved, self.codec is not None, self._on_dds)
+                node, self.topic, self.resolved, raw, self._on_raw if raw else self._on_msg)
 
     @property
     def refused_total(self) -> int:
@@ -162,34 +163,43 @@ class Input:
         except Exception as exc:  # a malformed message never crashes the node
             self.refuse(f'unusable ({type(exc).__name__})')
             return
-        # _accept, for the in-process path (no freshness clock in lockstep, no poke)
+        # _accept, for the in-process path (the freshness the time mode keeps, no poke)
         self.accepted += 1
         self.sample = k
         self._store(k, value)
-        if not self._lockstep:
-            self.received_ns = self.node._steady_ns()
-            self.received_tick = self.node.ticks
+        self._mode.on_accepted(self)
 
-    def _on_dds(self, msg) -> None:
-        node = self.node
+    def _on_raw(self, data: bytes) -> None:
+        """Take a raw CDR message from another process (a topic with a codec)."""
         try:
-            if type(msg) is bytes:
-                sec, nsec = read_stamp(msg)
-                ns = sec * NS_PER_S + nsec
-                decoded = self.codec.unpack(msg) if self.codec is not None else msg
-            else:
-                ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
-                decoded = self.codec.from_msg(msg) if self.codec is not None else msg
+            sec, nsec = read_stamp(data)
+        except InputRefused as exc:
+            self.refuse(str(exc))
+            return
+        except Exception as exc:  # a malformed message never crashes the node
+            self.refuse(f'unusable ({type(exc).__name__})')
+            return
+        self._arrive(sec * NS_PER_S + nsec, data, self.codec.unpack)
+
+    def _on_msg(self, msg) -> None:
+        """Take a message object from another process (a topic without a codec)."""
+        try:
+            ns = msg.header.stamp.sec * NS_PER_S + msg.header.stamp.nanosec
+        except Exception as exc:  # a malformed message never crashes the node
+            self.refuse(f'unusable ({type(exc).__name__})')
+            return
+        self._arrive(ns, msg, None)
+
+    def _arrive(self, ns: int, msg, decode) -> None:
+        node = self.node
+        k = None
+        try:
             k = node.timebase.sample(ns)
             if self.sample is not None and k <= self.sample:
                 raise InputRefused('out of order')
-            if not self._lockstep:
-                lat = time.time_ns() - ns  # one-hop latency: taken - stamp
-                self.latency_hist.add(lat)
-                if len(self.latency_ns) < 20_000:
-                    self.latency_ns.append(lat)
+            self._mode.on_arrival(self, ns)
             node.check_stamp(k, ns)
-            value = self.parse(decoded)
+            value = self.parse(decode(msg) if decode is not None else msg)
         except InputRefused as exc:
             reason = str(exc)
             if reason == 'ahead of clock':  # (lockstep: a graph that runs already?)
@@ -276,7 +286,7 @@ class Input:
             topic=self.topic.name, local=self.local, refused=tuple(sorted(self.refused.items())),
             late=self.late, latency_p99_run_ms=self.latency_hist.percentile_ms(0.99),
             latency_window_ns=lat,
-            fresh=None if self._lockstep else self.fresh(now_steady_ns),
+            fresh=self._mode.freshness(self, now_steady_ns),
             stale_events=self.stale_events)
 
     def fresh(self, now_steady_ns: int) -> bool:
