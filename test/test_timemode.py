@@ -6,8 +6,8 @@ from the definitions (period deviation = start - previous start - Ts; a stamp ol
 ``input_timeout_s`` is stale; lockstep refuses a stamp beyond the next sample + window + 2).
 """
 
-from types import SimpleNamespace
 import time
+from types import SimpleNamespace
 
 from ceva_ros.ros.codec import InputRefused
 from ceva_ros.ros.diagnostics import Histogram
@@ -18,9 +18,9 @@ TS_NS = 1_000_000
 
 
 def _node(**kw):
-    base = dict(ts_ns=TS_NS, late_margin_ns=1_000_000, _period_dev_ns=[],
-                period_hist=Histogram(), late_ticks=0, _last_tick_steady=None,
-                ahead_ns=10_000_000, input_timeout_ns=20_000_000)
+    base = {'ts_ns': TS_NS, 'late_margin_ns': 1_000_000, '_period_dev_ns': [],
+            'period_hist': Histogram(), 'late_ticks': 0, '_last_tick_steady': None,
+            'ahead_ns': 10_000_000, 'input_timeout_ns': 20_000_000}
     base.update(kw)
     return SimpleNamespace(**base)
 

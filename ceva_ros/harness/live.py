@@ -84,8 +84,6 @@ EVENTS = (
      'landing_velocity (m/s, seat)'),
 )
 
-_FIELD_AT = {'position': 0, 'velocity': 1, 'effort': 2}
-
 
 def available() -> Optional[str]:
     """Return None when ``foxglove-sdk`` imports, else how to install it (one line)."""
@@ -116,7 +114,7 @@ class _View:
                  names: Tuple[str, ...], policy: str, text: str, every: int):
         layout = topics.topic(key).layout
         chans = [layout.channel(n) for n in names]
-        self.get = _getter([(_FIELD_AT[c.field], c.index) for c in chans])
+        self.get = _getter([layout.at(c.name) for c in chans])
         self.policy = policy
         self.every = every if policy == 'every' else SLOW_SAMPLES
         props = {c.name: {'type': ['number', 'null'], 'description': f'{c.description} '
@@ -200,8 +198,7 @@ class _Events:
             props = {n: {'type': ['number', 'null'],
                          'description': f'{layout.channel(n).description} '
                                         f'[{layout.channel(n).unit}]'} for n in names[1:]}
-        self.get = _getter([(_FIELD_AT[layout.channel(n).field], layout.channel(n).index)
-                            for n in names])
+        self.get = _getter([layout.at(n) for n in names])
         topic = f'{namespace}/{name}'
         self.channel = fg.Channel(topic, schema=_schema(topic, text, props), context=context)
         self.sent = 0

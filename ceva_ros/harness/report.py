@@ -16,13 +16,10 @@ from ceva_ros.ros import topics
 TRACE_SIGNALS = ('servo_command', 'ecu_desired', 'valve_state', 'open_detector_state',
                  'close_detector_state', 'b_hat', 'controller_status')
 
-_FIELD = {'position': 0, 'velocity': 1, 'effort': 2}
-
 
 def _reader(key: str, name: str):
     """Return a reader of channel ``name`` of signal ``key`` in a (pos, vel, eff) tuple."""
-    ch = topics.topic(key).layout.channel(name)
-    f, i = _FIELD[ch.field], ch.index
+    f, i = topics.topic(key).layout.at(name)
     return lambda sample: sample[f][i]
 
 

@@ -53,8 +53,8 @@ MALFORMED = 'malformed message'
 
 _isfinite = math.isfinite
 
-#: Index of each JointState array in a decoded tuple ``(sec, nsec, position, velocity, effort)``.
-_FIELD_INDEX = {'position': 2, 'velocity': 3, 'effort': 4}
+#: Index of each JointState array in a decoded ``(sec, nsec, position, velocity, effort)``.
+PAYLOAD_AT = {f: 2 + i for i, f in enumerate(JOINT_FIELDS)}
 
 
 def finite(x: float, what: str, low: float = -math.inf, high: float = math.inf) -> float:
@@ -82,7 +82,7 @@ def joint_values(decoded, channels: Sequence[str], fld: str = 'position') -> Seq
                                else 'wrong length')
         values = getattr(msg, fld)
     else:
-        values = decoded[_FIELD_INDEX[fld]]
+        values = decoded[PAYLOAD_AT[fld]]
     if len(values) != len(channels):
         raise InputRefused('wrong length')
     if not all(map(_isfinite, values)):

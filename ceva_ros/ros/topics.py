@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Dict, Optional, Tuple
 
 from ceva_ros.core.wiring import WIRES
+from ceva_ros.ros.codec import JOINT_FIELDS, PAYLOAD_AT
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -90,8 +91,6 @@ class Layout:
     name)`` reads a channel from the decoded tuple ``(sec, nsec, position, velocity, effort)``.
     """
 
-    _FIELD_AT = {'position': 2, 'velocity': 3, 'effort': 4}
-
     def __init__(self, fields: Tuple[str, ...], channels: Tuple[Tuple[str, ...], ...]):
         joints: list = []
         for _, joint, _f, _u, _d in channels:
@@ -120,7 +119,12 @@ class Layout:
     def get(self, decoded, name: str) -> float:
         """Value of channel ``name`` in a decoded ``(sec, nsec, position, velocity, effort)``."""
         ch = self.channel(name)
-        return decoded[self._FIELD_AT[ch.field]][ch.index]
+        return decoded[PAYLOAD_AT[ch.field]][ch.index]
+
+    def at(self, name: str) -> Tuple[int, int]:
+        """Return where channel ``name`` sits in a ``(position, velocity, effort)`` sample."""
+        ch = self.channel(name)
+        return JOINT_FIELDS.index(ch.field), ch.index
 
     def describe(self) -> str:
         """One line per channel: ``name`` (joint/field) [unit]: description."""
