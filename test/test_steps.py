@@ -203,7 +203,7 @@ def test_a_crashed_step_restarts_from_its_initial_state():
 
 def test_the_node_shell_writes_each_channel_at_its_place():
     from ceva_ros.ros import topics
-    from ceva_ros.ros.stepnode import ChannelWriter
+    from ceva_ros.ros.stepnode import channel_writer
 
     class Out:
         layout = topics.VALVE_STATE
@@ -211,9 +211,18 @@ def test_the_node_shell_writes_each_channel_at_its_place():
         velocity = [0.0] * len(topics.VALVE_STATE.joints)
         effort = [0.0] * len(topics.VALVE_STATE.joints)
     names = ('oil_temp_c', 'velocity', 'lift', 'force', 'p2')
-    write = ChannelWriter(Out, names)
+    write = channel_writer(Out, names)
     write((40.0, 0.5, 7e-3, 100.0, 2e6))
     for name, value in zip(names, (40.0, 0.5, 7e-3, 100.0, 2e6)):
         ch = topics.VALVE_STATE.channel(name)
         assert getattr(Out, ch.field)[ch.index] == value
     assert Out.position[topics.VALVE_STATE.index('p1')] == 0.0  # untouched
+    # every channel, the arrays in their order (the plant node's): one slice per array
+    from ceva_ros.nodes.plant_emulator import STATE_CHANNELS
+    write = channel_writer(Out, STATE_CHANNELS)
+    planted = tuple(float(i + 1) for i in range(len(STATE_CHANNELS)))
+    write(planted)
+    for name, value in zip(STATE_CHANNELS, planted):
+        ch = topics.VALVE_STATE.channel(name)
+        assert getattr(Out, ch.field)[ch.index] == value
+    assert set(STATE_CHANNELS) == set(topics.VALVE_STATE.channels)

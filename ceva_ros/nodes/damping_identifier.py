@@ -13,7 +13,7 @@ from ceva_ros.core.identifier import IDENTIFIER_SPECS
 from ceva_ros.core.steps import make_step
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.signals import B_HAT_RANGE, bus_value, parse_command, parse_laser_lift
-from ceva_ros.ros.stepnode import ChannelWriter, StepNode
+from ceva_ros.ros.stepnode import channel_writer, StepNode
 
 
 class DampingIdentifierNode(StepNode):
@@ -29,7 +29,7 @@ class DampingIdentifierNode(StepNode):
         self.lift = self.inputs['laser_lift']
         self.command = self.inputs['servo_command']
         self.out = JointOutput(self, 'b_hat')
-        self.write = ChannelWriter(self.out, ('b_hat', 'adapting'))
+        self.write = channel_writer(self.out, ('b_hat', 'adapting'))
         self.start()
 
     @property
@@ -44,7 +44,7 @@ class DampingIdentifierNode(StepNode):
 
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: one update of eq (7) from the previous sample's lift and command."""
-        out = self.run_step(k, t)
+        out = self.step.step(k, t, self.Ts, self.step_inputs(), self.step_outputs)
         self.write((out.b_hat, 1.0 if out.adapting else 0.0))
         self.out.publish(k, bus_value(out.b_hat, *B_HAT_RANGE))
 

@@ -17,7 +17,7 @@ from ceva_ros.core.steps import make_step
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.codec import TimeReferenceCodec
 from ceva_ros.ros.signals import parse_command, parse_valve_lift
-from ceva_ros.ros.stepnode import ChannelWriter, StepNode
+from ceva_ros.ros.stepnode import channel_writer, StepNode
 from rclpy.parameter import Parameter
 
 #: The channels of ``<kind>_detector/state`` the node writes, in this order.
@@ -55,7 +55,7 @@ class DetectorNode(StepNode):
         self.lift = self.inputs['valve_state']
         self.command = self.inputs['servo_command']
         self.state_out = JointOutput(self, f'{self.kind}_detector_state')
-        self.write_state = ChannelWriter(self.state_out, STATE_CHANNELS)
+        self.write_state = channel_writer(self.state_out, STATE_CHANNELS)
         self.event_pub = self.add_output(f'{self.kind}_detector_event')
         self.event_codec = TimeReferenceCodec(self.fqn)  # source = this detector
         self.events_published = 0
@@ -74,7 +74,7 @@ class DetectorNode(StepNode):
 
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: the detector's step on the previous sample's lift and command (eq 15)."""
-        out = self.run_step(k, t)
+        out = self.step.step(k, t, self.Ts, self.step_inputs(), self.step_outputs)
         self.write_state((1.0 if out.contact else 0.0, out.elapsed_s if out.count > 0 else 0.0,
                           float(out.count), float(out.missed), 1.0 if out.event else 0.0))
         self.state_out.publish(k)

@@ -14,7 +14,7 @@ from ceva_ros.core.ecu import check_pulse_width, ECU_SPECS
 from ceva_ros.core.steps import make_step
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.signals import COMMAND_MAX_V
-from ceva_ros.ros.stepnode import ChannelWriter, StepNode
+from ceva_ros.ros.stepnode import channel_writer, StepNode
 
 _FIXED = ('sample_time_s',)
 #: The channels of ``ecu/desired`` the node writes, in this order.
@@ -34,7 +34,7 @@ class EcuTimingGeneratorNode(StepNode):
         self.add_step_inputs(make_step(self.block, self.params, self.Ts), {})
         self.step.rpm = self.params['rpm']
         self.out = JointOutput(self, 'ecu_desired')
-        self.write = ChannelWriter(self.out, DESIRED_CHANNELS)
+        self.write = channel_writer(self.out, DESIRED_CHANNELS)
         self.start()
 
     @property
@@ -60,7 +60,7 @@ class EcuTimingGeneratorNode(StepNode):
 
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: the preview of sample k + L (eq 13), sample indices on the wire frame."""
-        out = self.run_step(k, t)
+        out = self.step.step(k, t, self.Ts, self.step_inputs(), self.step_outputs)
         w = self.k_origin
         self.write((COMMAND_MAX_V if out.preview_on else 0.0,
                     float(out.preview_sample - out.sample), float(out.cycle_index),

@@ -29,13 +29,12 @@ from ceva_ros.core.steps import make_step
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.params import prefixed
 from ceva_ros.ros.signals import bus_value, LIFT_RANGE_M, parse_command
-from ceva_ros.ros.stepnode import ChannelWriter, StepNode
+from ceva_ros.ros.stepnode import channel_writer, StepNode
 from ceva_ros.ros.topics import NO_EVENT
 
 #: The channels of ``valve/state`` the node writes, in this order.
-STATE_CHANNELS = ('lift', 'velocity', 'force', 'p1', 'p2', 'seated', 'full_open',
-                  'landing_velocity', 'oil_temp_c', 'full_lift_time', 'seat_time',
-                  'impact_velocity')
+STATE_CHANNELS = ('lift', 'p1', 'p2', 'seated', 'full_open', 'landing_velocity', 'oil_temp_c',
+                  'full_lift_time', 'seat_time', 'impact_velocity', 'velocity', 'force')
 
 
 class PlantEmulatorNode(StepNode):
@@ -55,7 +54,7 @@ class PlantEmulatorNode(StepNode):
         self.core.warm_up()
         self.command = self.inputs['servo_command']
         self.state_out = JointOutput(self, 'valve_state')
-        self.write_state = ChannelWriter(self.state_out, STATE_CHANNELS)
+        self.write_state = channel_writer(self.state_out, STATE_CHANNELS)
         self.laser_out = JointOutput(self, 'laser_lift')
         self.start()
         # the injected faults of the servo valve, the hydraulics and the laser
@@ -78,15 +77,16 @@ class PlantEmulatorNode(StepNode):
 
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: integrate the previous sample's command over one Ts (eqs 1-5)."""
-        out = self.run_step(k, t)  # a lost command (or none yet): the servo de-energised
+        # a lost command (or none yet): the servo valve de-energised
+        out = self.step.step(k, t, self.Ts, self.step_inputs(), self.step_outputs)
         t0 = t - self.Ts  # event times go on the wire as the time since the previous sample
         top, seat, landing = out.full_lift_time_s, out.seat_time_s, out.landing_velocity_mps
         self.write_state((
-            out.lift_m, out.velocity_mps, out.net_hydraulic_force_n, out.p1_pa, out.p2_pa,
-            1.0 if out.seated else 0.0, 1.0 if out.full_open else 0.0, out.last_landing_mps,
-            out.oil_temp_c, NO_EVENT if math.isnan(top) else top - t0,
-            NO_EVENT if math.isnan(seat) else seat - t0,
-            0.0 if math.isnan(landing) else abs(landing)))
+            out.lift_m, out.p1_pa, out.p2_pa, 1.0 if out.seated else 0.0,
+            1.0 if out.full_open else 0.0, out.last_landing_mps, out.oil_temp_c,
+            NO_EVENT if math.isnan(top) else top - t0, NO_EVENT if math.isnan(seat) else seat - t0,
+            0.0 if math.isnan(landing) else abs(landing), out.velocity_mps,
+            out.net_hydraulic_force_n))
         self.state_out.publish(k, bus_value(out.lift_m, *LIFT_RANGE_M))
         laser = self.step_outputs['laser_lift']
         self.laser_out.position[0] = laser

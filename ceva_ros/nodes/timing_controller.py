@@ -18,7 +18,7 @@ from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.signals import (
     bus_value, COMMAND_MAX_V, parse_b_hat, parse_detector_state, parse_ecu_desired,
     parse_laser_lift)
-from ceva_ros.ros.stepnode import ChannelWriter, StepNode
+from ceva_ros.ros.stepnode import channel_writer, StepNode
 
 _FIXED = ('sample_time_s',)
 #: The channels of ``controller/status`` the node writes, in this order.
@@ -64,7 +64,7 @@ class TimingControllerNode(StepNode):
         self._arrivals: dict = {}
         self.command_out = JointOutput(self, 'servo_command')
         self.status_out = JointOutput(self, 'controller_status')
-        self.write_status = ChannelWriter(self.status_out, STATUS_CHANNELS)
+        self.write_status = channel_writer(self.status_out, STATUS_CHANNELS)
         self.start()
 
     @property

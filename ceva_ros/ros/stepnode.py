@@ -4,12 +4,12 @@ The node shell of a core step: inputs by wire key, the step, outputs by channel 
 A bench node (:mod:`ceva_ros.nodes`) runs the same per-sample step as the offline bench
 (:mod:`ceva_ros.core.steps`): :class:`StepNode` registers one :class:`ceva_ros.ros.wires.Input`
 per input wire the step declares and, each tick, hands the step what the inputs hold
-(:meth:`StepNode.run_step`): the value of the sample ``k - 1``; the step's own default while no
+(:meth:`StepNode.step_inputs`): the value of the sample ``k - 1``; the step's own default while no
 sample of the wire was taken yet; :data:`ceva_ros.core.steps.LOST` while the input is lost (its
 ``<input>_lost`` fault is active: real time, nothing good for ``input_timeout_s``, or nothing
 at all in the node's first seconds). The step's
 outputs come back by wire key; the node writes them into its signals by channel name
-(:class:`ChannelWriter`, the channels of :mod:`ceva_ros.ros.topics`) and publishes them.
+(:func:`channel_writer`, the channels of :mod:`ceva_ros.ros.topics`) and publishes them.
 
 What stays in the node: ROS parameters and their run-time changes, the wire encodings (event
 times relative to the stamp, the ECU schedule's wire sample frame), diagnostics, event topics,
@@ -23,39 +23,47 @@ from ceva_ros.core.steps import LOST
 from ceva_ros.ros.base_node import CevaNode
 
 
-class ChannelWriter:
+def channel_writer(output, names: Sequence[str]) -> Callable[[Sequence[float]], None]:
     """
-    Write a signal's values by channel name into a :class:`ceva_ros.ros.wires.JointOutput`.
+    Return ``write(values)``: a signal's values by channel name into its ``JointOutput``.
 
-    ``ChannelWriter(output, names)`` is compiled once from the topic's layout; calling it with
-    a sequence of values in the order of ``names`` sets each channel (an array filled whole is
-    set in one slice assignment).
+    Compiled once from the topic's layout (:mod:`ceva_ros.ros.topics`): ``write`` takes the
+    values in the order of ``names`` and sets each channel's array entry. An array whose
+    channels come in array order, one after the other, is set in one slice assignment.
     """
+    layout = output.layout
+    channels = [layout.channel(n) for n in names]
+    plan = []
+    for fld in layout.fields:
+        arr = getattr(output, fld)
+        at = {c.index: i for i, c in enumerate(channels) if c.field == fld}
+        if not at:
+            continue
+        first = at.get(0)
+        if len(at) == len(arr) and first is not None and \
+                all(at.get(j) == first + j for j in range(len(arr))):
+            plan.append((arr, slice(first, first + len(arr)), None))  # in order: one slice
+        elif len(at) == len(arr):
+            plan.append((arr, None, itemgetter(*(at[j] for j in range(len(arr))))))
+        else:
+            plan.extend((arr, j, i) for j, i in at.items())
+    if len(plan) == 1 and plan[0][2] is None:
+        arr, part, _ = plan[0]
+        if part.start == 0 and part.stop == len(names):
+            def write_all(values, arr=arr):
+                arr[:] = values
+            return write_all
+    plan = tuple(plan)
 
-    def __init__(self, output, names: Sequence[str]):
-        layout = output.layout
-        channels = [layout.channel(n) for n in names]
-        self.names = tuple(names)
-        plan = []
-        for fld in layout.fields:
-            arr = getattr(output, fld)
-            at = {c.index: i for i, c in enumerate(channels) if c.field == fld}
-            if not at:
-                continue
-            if len(at) == len(arr) and len(arr) > 1:  # the whole array, in array order
-                plan.append((arr, None, itemgetter(*(at[j] for j in range(len(arr))))))
-            else:
-                for j, i in at.items():
-                    plan.append((arr, j, i))
-        self._plan = tuple(plan)
-
-    def __call__(self, values: Sequence[float]) -> None:
-        """Set the channels to ``values`` (in the order of the names)."""
-        for arr, j, i in self._plan:
-            if j is None:
+    def write(values):
+        for arr, part, i in plan:
+            if i is None:
+                arr[:] = values[part]
+            elif part is None:
                 arr[:] = i(values)
             else:
-                arr[j] = values[i]
+                arr[part] = values[i]
+    return write
 
 
 class StepNode(CevaNode):
@@ -63,7 +71,8 @@ class StepNode(CevaNode):
     A :class:`CevaNode` that runs one core step per tick (see the module docstring).
 
     A subclass builds its step, calls :meth:`add_step_inputs`, its outputs and
-    :meth:`CevaNode.start`, and in ``on_tick`` calls :meth:`run_step` and publishes.
+    :meth:`CevaNode.start`, and in ``on_tick`` runs ``step.step(k, t, Ts, step_inputs(),
+    step_outputs)`` and publishes.
     """
 
     step = None
@@ -98,15 +107,13 @@ class StepNode(CevaNode):
         """Return what each input gives the step at this tick (value, its default, or LOST)."""
         values = self._step_values
         active = self.faults.active
-        for key, inp, default in self._taken:
-            if active and inp.fault in active:
-                values[key] = LOST
-            elif inp.value_sample is None:
-                values[key] = default
-            else:
-                values[key] = inp.value
+        if active:
+            for key, inp, default in self._taken:
+                if inp.fault in active:
+                    values[key] = LOST
+                else:
+                    values[key] = default if inp.value_sample is None else inp.value
+        else:
+            for key, inp, default in self._taken:
+                values[key] = default if inp.value_sample is None else inp.value
         return values
-
-    def run_step(self, k: int, t: float):
-        """Run the step on this tick's inputs; return its record (outputs: ``step_outputs``)."""
-        return self.step.step(k, t, self.Ts, self.step_inputs(), self.step_outputs)
