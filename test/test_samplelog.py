@@ -142,3 +142,52 @@ def test_a_lockstep_run_that_lost_samples_ends_non_zero_naming_the_wire(monkeypa
     assert rc == 1
     line = [ln for ln in err.splitlines() if 'lost samples' in ln]
     assert len(line) == 1 and 'b_hat (90)' in line[0] and 'servo_command' not in line[0]
+
+
+_KILL_WHILE_WRITING = '''
+import os, signal, sys
+from ceva_ros.recording import runbag
+from ceva_ros.recording.bagio import BagWriter
+from ceva_ros.ros.samplelog import LogReader
+real_write, written = BagWriter.write, [0]
+def write(self, conn, stamp, data):
+    real_write(self, conn, stamp, data)
+    written[0] += 1
+    if written[0] == int(sys.argv[3]):
+        os.kill(os.getpid(), signal.SIGKILL)  # a run killed while it writes its bag
+BagWriter.write = write
+reader = LogReader(sys.argv[1])
+reader.update()
+runbag.write_run_bag(sys.argv[2], reader, '/killed')
+'''
+
+
+def test_a_run_killed_while_writing_its_bag_leaves_it_repairable(tmp_path):
+    """The bag's chunks are flushed as it is written: repair keeps every complete chunk."""
+    import subprocess
+    import sys
+    from ceva_ros.recording import runbag
+    from ceva_ros.recording.baginfo import inspect_bag
+    from ceva_ros.recording.repair import repair_bag
+    logs = tmp_path / 'logs'
+    logs.mkdir()
+    log = SampleLog('g', str(logs / 'g.1.samples'))
+    n = 12000
+    for key in ('valve_state', 'servo_command', 'b_hat', 'laser_lift'):
+        out = log.output(key).append
+        layout = topics.topic(key).layout
+        sizes = {f: len(layout.joints) if f in layout.fields else 0
+                 for f in ('position', 'velocity', 'effort')}
+        for k in range(n):
+            out((k // 1000, (k % 1000) * 1_000_000, (0.001 * k,) * sizes['position'],
+                 (0.5,) * sizes['velocity'], (1.0,) * sizes['effort']))
+    log.finish(k0=0, ticks=n)
+    bag = tmp_path / 'bag'
+    kill_at = 2 * runbag.CHUNK_MESSAGES + 123  # 4 x 12000 messages, killed in the third chunk
+    p = subprocess.run([sys.executable, '-c', _KILL_WHILE_WRITING, str(logs), str(bag),
+                        str(kill_at)], capture_output=True, text=True, timeout=120)
+    assert p.returncode == -9, p.stderr
+    assert inspect_bag(bag).verdict in ('unclosed', 'truncated')  # killed: no metadata
+    fixed = repair_bag(bag, force=True)
+    assert 2 * runbag.CHUNK_MESSAGES <= fixed['messages'] <= kill_at
+    assert inspect_bag(bag).verdict == 'ok'
