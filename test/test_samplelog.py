@@ -144,7 +144,7 @@ def test_a_lockstep_run_that_lost_samples_ends_non_zero_naming_the_wire(monkeypa
     assert len(line) == 1 and 'b_hat (90)' in line[0] and 'servo_command' not in line[0]
 
 
-_KILL_WHILE_WRITING = '''
+_KILL_WHILE_WRITING = """
 import os, signal, sys
 from ceva_ros.recording import runbag
 from ceva_ros.recording.bagio import BagWriter
@@ -159,7 +159,7 @@ BagWriter.write = write
 reader = LogReader(sys.argv[1])
 reader.update()
 runbag.write_run_bag(sys.argv[2], reader, '/killed')
-'''
+"""
 
 
 def test_a_run_killed_while_writing_its_bag_leaves_it_repairable(tmp_path):
