@@ -14,6 +14,7 @@ import math
 
 from ceva_ros.core.bench import Bench, Scenario
 from ceva_ros.core.controller import ControllerOutput
+from ceva_ros.core.faults import FaultSet
 from ceva_ros.core.steps import (
     BlockStep, CloseDetectorStep, DampingIdentifierStep, LOST, make_step, OpenDetectorStep,
     PlantEmulatorStep, STEP_TYPES, TimingControllerStep)
@@ -115,7 +116,7 @@ def test_a_lost_input_puts_each_block_in_its_safe_state():
     assert b.b_hat == a.b_hat == out['b_hat'] and b.adapting is False
     # plant: a lost command de-energises the servo valve (the command it integrated: 0 V)
     plant = PlantEmulatorStep({}, TS)
-    plant.faults = ()  # (kept: the command it applied)
+    plant.faults = FaultSet([], 'plant_emulator', TS)  # none held (kept: the command applied)
     plant.step(0, 0.0, TS, {'servo_command': 12.0}, out)
     rec = plant.step(1, TS, TS, {'servo_command': LOST}, out)
     assert rec.command_lost is True and plant.applied == 0.0

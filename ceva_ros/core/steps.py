@@ -97,7 +97,8 @@ class BlockStep:
     :func:`ceva_ros.core.wiring.scenario_parameters`), ``period`` the sample time Ts.
     Attributes: ``core`` (the block's core object), ``last`` (the last record, None before the
     first sample and after a restart), ``faults`` (the injected faults it applies, a
-    :class:`ceva_ros.core.faults.FaultSet`, or None), ``findings`` (faults its monitors name
+    :class:`ceva_ros.core.faults.FaultSet` (its ``faults`` tuple: those it holds), or None),
+    ``findings`` (faults its monitors name
     now, ``{name: text}``).
     """
 
@@ -205,7 +206,7 @@ class PlantEmulatorStep(BlockStep):
             outputs['laser_lift'] = rec.laser_m
             return rec
         self.applied = 0.0 if cmd is None else cmd
-        if fs:  # injected faults of the servo valve, the hydraulics and the laser
+        if fs.faults:  # injected faults of the servo valve, the hydraulics and the laser
             supply, leak, offset, stuck = fs.conditions(t, period)
             plant = self.core.plant
             plant.set_conditions(supply, leak, offset)
@@ -279,7 +280,7 @@ class DetectorStep(BlockStep):
             if cmd is LOST:
                 cmd = 0.0
         fs = self.faults
-        if fs:  # an injected fault of the switch acts on its raw contact
+        if fs is not None and fs.faults:  # an injected fault of the switch: on its raw contact
             core = self.core
             rec = core.update_contact(t, period, fs.contact(t, period, core.condition(lift)),
                                       cmd > COMMAND_ON_V)

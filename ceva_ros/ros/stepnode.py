@@ -102,6 +102,8 @@ class StepNode(CevaNode):
             taken.append((key, inp, step.defaults[key]))
             self._step_values[key] = step.defaults[key]
         self._taken = tuple(taken)
+        self._pairs = tuple((key, inp) for key, inp, _ in taken)
+        self._all_taken = False
 
     def step_inputs(self) -> Dict[str, Any]:
         """Return what each input gives the step at this tick (value, its default, or LOST)."""
@@ -113,7 +115,16 @@ class StepNode(CevaNode):
                     values[key] = LOST
                 else:
                     values[key] = default if inp.value_sample is None else inp.value
-        else:
+        elif self._all_taken:
+            for key, inp in self._pairs:
+                values[key] = inp.value
+        else:  # (before every input's first sample: the step's default on those without)
+            every = True
             for key, inp, default in self._taken:
-                values[key] = default if inp.value_sample is None else inp.value
+                if inp.value_sample is None:
+                    values[key] = default
+                    every = False
+                else:
+                    values[key] = inp.value
+            self._all_taken = every
         return values
