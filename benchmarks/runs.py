@@ -35,6 +35,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
@@ -94,6 +95,13 @@ def user_run(mode: str, layout: str, cycles: int, a, watch_cpu: bool = False) ->
             cmd += ['--groups', layout]
         t0 = time.monotonic()
         p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        lines = []  # (seconds since the command started, stderr line), as they come
+
+        def read():
+            for line in p.stderr:
+                lines.append((time.monotonic() - t0, line.rstrip()))
+        reader = threading.Thread(target=read, daemon=True)
+        reader.start()
         cpu = {}
         if watch_cpu:  # the group processes' CPU over the run, sampled until they end
             while p.poll() is None:
@@ -106,13 +114,18 @@ def user_run(mode: str, layout: str, cycles: int, a, watch_cpu: bool = False) ->
                         except (OSError, IndexError):
                             pass
                 time.sleep(0.2)
-        _, err = p.communicate()
+        p.wait()
         wall = time.monotonic() - t0
+        reader.join(5.0)
         if p.returncode != 0:
-            raise RuntimeError(f'{" ".join(cmd)} failed ({p.returncode}): {err.strip()[-400:]}')
+            err = ' '.join(text for _, text in lines[-5:])
+            raise RuntimeError(f'{" ".join(cmd)} failed ({p.returncode}): {err[-400:]}')
         with open(report) as f:
             r = json.load(f)
-    return {'report': r, 'wall_s': wall, 'cpu_s': cpu}
+    # the start: from the command's start to the release of sample 0 (its phase line)
+    ready = next((t for t, text in lines if text.strip().endswith('released: sample 0')),
+                 math.nan)
+    return {'report': r, 'wall_s': wall, 'cpu_s': cpu, 'ready_s': ready}
 
 
 def light_observer(layout: str, cycles: int, a) -> float:
@@ -141,8 +154,9 @@ def lockstep_table(a, out) -> list:
     off_rate = off['report']['summary']['samples_per_s']
     out['offline'] = {'samples_per_s': off_rate, 'wall_s': off['wall_s']}
     print(f'offline loop: {off_rate:,.0f} samples/s ({off["wall_s"]:.1f} s end to end)')
-    print(f'{"layout":8s} {"run samples/s":>14} {"end to end s":>13} {"floor /s":>10} '
-          f'{"light obs /s":>13} {"% offline":>10} {"goal":>7} {"cycles":>8}  verdict')
+    print(f'{"layout":8s} {"run samples/s":>14} {"start s":>8} {"end to end s":>13} '
+          f'{"floor /s":>10} {"light obs /s":>13} {"% offline":>10} {"goal":>7} {"cycles":>8}'
+          '  verdict')
     rows = []
     for layout in a.layouts:
         r = user_run('lockstep', layout, a.cycles, a)
@@ -155,9 +169,12 @@ def lockstep_table(a, out) -> list:
         ok = ident and (goal is None or rate >= goal) and \
             (layout != 'one' or rate >= 0.4 * off_rate)
         out.setdefault('lockstep', {})[layout] = {
-            'samples_per_s': rate, 'wall_s': r['wall_s'], 'floor': fl, 'light': light,
-            'identical': ident}
-        print(f'{layout:8s} {rate:14,.0f} {r["wall_s"]:13.1f} {fl:10,.0f} {light:13,.0f} '
+            'samples_per_s': rate, 'wall_s': r['wall_s'], 'ready_s': r['ready_s'],
+            'floor': fl, 'light': light, 'identical': ident}
+        if layout == 'one':
+            rows.append(('start before sample 0, one', r['ready_s'] <= 2.0))
+        print(f'{layout:8s} {rate:14,.0f} {r["ready_s"]:8.1f} {r["wall_s"]:13.1f} {fl:10,.0f} '
+              f'{light:13,.0f} '
               f'{100 * rate / off_rate:9.0f}% {goal or "-":>7} '
               f'{"same" if ident else "DIFFER":>8}  {"PASS" if ok else "FAIL"}')
         rows.append((f'lockstep {layout}', ok))

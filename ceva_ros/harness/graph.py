@@ -346,6 +346,7 @@ class Graph:
         if self.released:
             return
         self.released = True
+        self._phase('released: sample 0')
         value = 0.0
         if not self.lockstep:
             value = (time.time_ns() / 1e9) + START_DELAY_S

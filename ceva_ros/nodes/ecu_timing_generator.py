@@ -17,6 +17,7 @@ from ceva_ros.ros.signals import COMMAND_MAX_V
 from ceva_ros.ros.stepnode import channel_writer, StepNode
 
 _FIXED = ('sample_time_s',)
+_NO_INPUTS: dict = {}  # (the ECU takes no wire)
 #: The channels of ``ecu/desired`` the node writes, in this order.
 DESIRED_CHANNELS = ('v_desired_preview', 'preview_samples', 'cycle_index',
                     'open_command_sample', 'close_command_sample', 'desired_open_sample',
@@ -60,7 +61,7 @@ class EcuTimingGeneratorNode(StepNode):
 
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: the preview of sample k + L (eq 13), sample indices on the wire frame."""
-        out = self.step.step(k, t, self.Ts, self.step_inputs(), self.step_outputs)
+        out = self.step.step(k, t, self.Ts, _NO_INPUTS, self.step_outputs)
         w = self.k_origin
         self.write((COMMAND_MAX_V if out.preview_on else 0.0,
                     float(out.preview_sample - out.sample), float(out.cycle_index),

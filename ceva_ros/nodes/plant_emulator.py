@@ -56,6 +56,7 @@ class PlantEmulatorNode(StepNode):
         self.state_out = JointOutput(self, 'valve_state')
         self.write_state = channel_writer(self.state_out, STATE_CHANNELS)
         self.laser_out = JointOutput(self, 'laser_lift')
+        self.write_laser = channel_writer(self.laser_out, ('lift',))
         self.start()
         # the injected faults of the servo valve, the hydraulics and the laser
         self.step.faults = self.injected.host
@@ -89,7 +90,7 @@ class PlantEmulatorNode(StepNode):
             out.net_hydraulic_force_n))
         self.state_out.publish(k, bus_value(out.lift_m, *LIFT_RANGE_M))
         laser = self.step_outputs['laser_lift']
-        self.laser_out.position[0] = laser
+        self.write_laser((laser,))
         self.laser_out.publish(k, bus_value(laser, *LIFT_RANGE_M))
 
     def extra_diagnostics(self):

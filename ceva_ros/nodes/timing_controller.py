@@ -62,7 +62,10 @@ class TimingControllerNode(StepNode):
         self.step.use_monitors(MonitorConfig())
         self._monitored: set = set()
         self._arrivals: dict = {}
+        self._monitored_inputs = tuple((key, self.inputs[key]) for key in _MONITORED)
+        self._all_inputs = tuple(self.inputs.values())
         self.command_out = JointOutput(self, 'servo_command')
+        self.write_command = channel_writer(self.command_out, ('command_v',))
         self.status_out = JointOutput(self, 'controller_status')
         self.write_status = channel_writer(self.status_out, STATUS_CHANNELS)
         self.start()
@@ -111,11 +114,10 @@ class TimingControllerNode(StepNode):
         node; the inputs they make unusable go to the core (``degraded``: it falls back).
         """
         arrivals = self._arrivals
-        for key in _MONITORED:
-            inp = self.inputs[key]
+        for key, inp in self._monitored_inputs:
             arrivals[key] = (inp.value_sample, inp.value) if inp.new else None
         wire_faults = None
-        for inp in self.inputs.values():
+        for inp in self._all_inputs:
             if inp.monitor is not None:  # a wire monitor (injected wire faults)
                 if wire_faults is None:
                     wire_faults = {}
@@ -139,7 +141,7 @@ class TimingControllerNode(StepNode):
         if v is not None and v is not LOST:  # the schedule on the wire frame -> the core's
             values['ecu_desired'] = self._ecu_output(v)
         out = self.step.step(k, t, self.Ts, values, self.step_outputs)
-        self.command_out.effort[0] = out.command_v
+        self.write_command((out.command_v,))
         self.command_out.publish(k, bus_value(out.command_v, 0.0, COMMAND_MAX_V))
         self.write_status((
             float(out.k), float(out.k_open), float(out.k_close), out.e_timing_open_s,
