@@ -248,7 +248,7 @@ def realtime(name: str, duration: float, watch, sched, ts: float = 1e-3) -> dict
     n = int(round(duration / ts))
     g = Graph(sc, 'realtime', groups=groups, external=external,
               namespace=namespace_of('rt', name), watch=watch,
-              scheduler_params=sched, discovery_timeout_s=60.0)
+              params={'*': sched}, discovery_timeout_s=60.0)
     state = {}
     try:
         g.start(samples=n)

@@ -244,7 +244,7 @@ def bare_cpu(a, cycles) -> dict:
     from ceva_ros.ros.timesource import spin_until
     sc = Scenario(oil_temp_c=a.oil_temp, rpm=a.rpm, cycles=cycles, controller=a.controller)
     g = Graph(sc, 'realtime', 'bench', namespace='/runs_bare',
-              scheduler_params={'sample_log_dir': ''})
+              params={'*': {'sample_log_dir': ''}})
     cpu = {}
     try:
         g.start()

@@ -36,6 +36,8 @@
     sample_log_flush_samples: 250
     # a tick whose period exceeds Ts by more than this counts as late [s], [0, 1] s
     late_tick_margin_s: 0.001
+    # a user's block class that takes this block's place: path/file.py:Class, package.module:Class or an entry point of ceva_ros.blocks (ceva_ros.core.plugins); empty: the block's own step [1], any text, read-only
+    block_class: ''
     # full valve lift (Table 1) [m], (0, inf) m
     max_lift_m: 0.0071
     # open contact made when lift >= max_lift_m - open_threshold_m [m], (0, inf) m

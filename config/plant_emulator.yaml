@@ -36,6 +36,8 @@
     sample_log_flush_samples: 250
     # a tick whose period exceeds Ts by more than this counts as late [s], [0, 1] s
     late_tick_margin_s: 0.001
+    # a user's block class that takes this block's place: path/file.py:Class, package.module:Class or an entry point of ceva_ros.blocks (ceva_ros.core.plugins); empty: the block's own step [1], any text, read-only
+    block_class: ''
     # oil temperature (settable at run time: cold start) [degC], [-20, 100] degC
     oil_temp_c: 40.0
     # cold start: the oil warms linearly from oil_temp_c to this over oil_ramp_s (from the first sample) [degC], [-20, 100] degC, read-only

@@ -36,6 +36,8 @@
     sample_log_flush_samples: 250
     # a tick whose period exceeds Ts by more than this counts as late [s], [0, 1] s
     late_tick_margin_s: 0.001
+    # a user's block class that takes this block's place: path/file.py:Class, package.module:Class or an entry point of ceva_ros.blocks (ceva_ros.core.plugins); empty: the block's own step [1], any text, read-only
+    block_class: ''
     # controller mode [1], one of open-loop, paper-identified, paper-sensorless, improved
     mode: 'paper-sensorless'
     # servo command voltage when on (section 4.2) [V], (0, inf) V

@@ -162,7 +162,7 @@ def test_compare_clean_cycles_judges_the_untouched_cycles_and_stops_at_a_late_on
 def _realtime_equals_lockstep(sc, layout, namespace, params=None, **kwargs):
     lock = run_graph(sc, 'lockstep', layout, namespace=namespace + 'l', **kwargs)
     with Graph(sc, 'realtime', layout, namespace=namespace,
-               scheduler_params=REALTIME_PARAMS | (params or {}), **kwargs) as g:
+               params={'*': REALTIME_PARAMS | (params or {})}, **kwargs) as g:
         g.run()
         report = g.report()
         dirty = dirty_samples(g)

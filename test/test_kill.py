@@ -259,7 +259,7 @@ def test_a_killed_process_never_leaves_the_valve_open_and_rejoins(layout, nodes)
     # a live observer of the valve and its command (the kills lose the killed process's
     # unwritten record; the test judges what the wires carried)
     with Graph(sc, 'realtime', layout, namespace=f'/kill_{layout}',
-               scheduler_params=params, watch=('valve_state', 'servo_command')) as g:
+               params={'*': params}, watch=('valve_state', 'servo_command')) as g:
         g.release_groups()
         for node in nodes:
             check_kill(g, node)

@@ -55,7 +55,7 @@ def where(g):
 def test_a_restarted_process_rejoins_a_lockstep_run(layout, node):
     sc = Scenario(oil_temp_c=40.0, rpm=600.0, cycles=1, controller='open-loop')
     with Graph(sc, 'lockstep', layout, namespace=f'/rejoin_{layout}', watch=WATCH,
-               scheduler_params={'samples': 0}) as g:
+               params={'*': {'samples': 0}}) as g:
         g.release_groups()
         assert spin_until(g.executor, lambda: min(newest(g, k) for k in WATCH) > 1500, 60.0)
         g.kill(node)

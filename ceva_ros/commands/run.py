@@ -39,6 +39,16 @@ def add_parser(sub):
     p.add_argument('--external', action='append', default=[], metavar='NODE',
                    help='leave NODE out and expect its topics from another process (your own '
                         'node; repeatable)')
+    p.add_argument('--node', action='append', default=[], metavar='NODE=SPEC',
+                   help="run a block class of yours in NODE's place, inside the bench's own "
+                        'process group: SPEC is path/file.py:Class, package.module:Class or '
+                        'an entry point of ceva_ros.blocks (docs/your-controller.md; '
+                        'repeatable)')
+    p.add_argument('-p', '--param', action='append', default=[], metavar='NODE.PARAM=VALUE',
+                   help='a node parameter (YAML value; *.PARAM: every node; repeatable)')
+    p.add_argument('--params-file', action='append', default=[], metavar='FILE.yaml',
+                   help='node parameters in the ROS 2 params-file format (sections /** or '
+                        'NODE with ros__parameters; repeatable; -p and --node win)')
     p.add_argument('--faults', metavar='FILE.yaml',
                    help='inject the faults of this scenario file (fault, start_s, duration_s, '
                         'target, parameters; docs/faults.md); every node applies what concerns '
@@ -104,7 +114,26 @@ def _write_report(report, path) -> None:
     print(f'wrote {path}', file=sys.stderr)
 
 
-def _offline(args, sc, settle) -> int:
+def user_params(args):
+    """
+    Return node -> parameter values of ``--params-file``, ``-p`` and ``--node`` (in that order).
+
+    Raises :class:`ceva_ros.nodes.paramcheck.ParamsRefused` naming what is wrong.
+    """
+    from ceva_ros.nodes import paramcheck
+    layers = [paramcheck.load_params_file(path) for path in args.params_file]
+    given: dict = {}
+    for text in args.param:
+        node, name, value = paramcheck.parse_assignment(text)
+        given.setdefault(node, {})[name] = value
+    plugins: dict = {}
+    for text in args.node:
+        node, spec = paramcheck.parse_node_option(text)
+        plugins[node] = {'block_class': spec}
+    return paramcheck.merge(*layers, given, plugins)
+
+
+def _offline(args, sc, settle, params) -> int:
     """``--mode offline``: the blocks in one loop, no ROS; the report a lockstep run writes."""
     import time
     from ceva_ros.core.bench import Bench
@@ -117,8 +146,14 @@ def _offline(args, sc, settle) -> int:
         except (ValueError, OSError) as exc:
             print(f'ceva-bench run: --faults {args.faults}: {exc}', file=sys.stderr)
             return 2
+    from ceva_ros.core.plugins import load_block_class
+    steps = {node: load_block_class(vals['block_class'], node)
+             for node, vals in params.items() if vals.get('block_class')}
+    values = {node: {k: v for k, v in vals.items() if k != 'block_class'}
+              for node, vals in params.items() if node != '*'}  # ('*': group parameters)
     print(f'ceva-bench run: offline (no ROS), {sc.cycles} cycles', file=sys.stderr)
-    bench = Bench(sc, faults=faults)  # (its reference and plant kernels: not the run)
+    # (its reference and plant kernels: not the run)
+    bench = Bench(sc, faults=faults, steps=steps, params=values)
     t0 = time.monotonic()
     bench.run(lambda done, total: print(f'  {done}/{total} samples', file=sys.stderr))
     report = offline_report(bench, settle, time.monotonic() - t0)
@@ -193,13 +228,28 @@ def run(args) -> int:
     except checks.ArgumentRefused as exc:
         return checks.refuse('ceva-bench run', exc)
     settle = args.settle if args.settle is not None else args.cycles // 3
+    from ceva_ros.nodes import paramcheck
+    from ceva_ros.nodes.registry import parse_layout
+    try:  # the node parameters against the nodes' specs, before anything starts
+        params = user_params(args)
+        bench_nodes = [n for g in parse_layout(args.groups, args.external) for n in g]
+        external = [n for n in args.external if n in params and n != '*']
+        if external:
+            raise paramcheck.ParamsRefused(
+                f'parameters for {external[0]}: it is --external (its own process takes its '
+                'parameters)')
+        params = paramcheck.merge(params, paramcheck.check(params, bench_nodes))
+    except ValueError as exc:
+        return checks.refuse('ceva-bench run', checks.UsageError(str(exc)))
     if args.mode == 'offline':
-        return _offline(args, sc, settle)
+        try:
+            return _offline(args, sc, settle, params)
+        except ValueError as exc:  # (a scenario value out of its node's range)
+            return checks.refuse('ceva-bench run', checks.UsageError(str(exc)))
     if domain is None:
         domain = 1 + os.getpid() % 100
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    from ceva_ros.nodes.registry import parse_layout
     groups = args.groups
     try:
         layout = parse_layout(groups, args.external)
@@ -224,6 +274,8 @@ def run(args) -> int:
           f'ROS_DOMAIN_ID={domain}, discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}',
           file=sys.stderr)
     from ceva_ros import harness
+    if live is not None:
+        params = paramcheck.merge(params, {'*': live.group_params()})
 
     def progress(done, total):
         print(f'  {done}/{total} samples', file=sys.stderr)
@@ -233,7 +285,10 @@ def run(args) -> int:
             faults_file=args.faults, discovery_timeout_s=120.0 if args.external else 30.0,
             namespace=args.namespace, domain_id=domain, settle=settle, progress=progress,
             log=lambda t: print(t, file=sys.stderr), live=live,
-            scheduler_params=live.group_params() if live is not None else None)
+            params=params)
+    except paramcheck.ParamsRefused as exc:  # (the scenario's values: before any start)
+        _stop_live(live, 0.0)
+        return checks.refuse('ceva-bench run', checks.UsageError(str(exc)))
     except (RuntimeError, TimeoutError, ValueError) as exc:
         print(f'ceva-bench run: {exc}', file=sys.stderr)
         _stop_live(live, 0.0)

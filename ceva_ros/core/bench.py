@@ -86,7 +86,8 @@ class Bench:
     delivery queues, the lost inputs and the monitors (see the module docstring);
     ``monitor_config`` configures the sensor monitor. ``steps`` maps blocks to step factories
     (``factory(values, period)``, e.g. a :class:`ceva_ros.core.steps.BlockStep` subclass)
-    that replace the built-in ones. The blocks' cores are attributes: ``emulator`` (its
+    that replace the built-in ones; ``params`` block -> parameter values over the scenario's
+    (``'*'``: every block). The blocks' cores are attributes: ``emulator`` (its
     ``plant`` and ``laser`` too), ``det_open``, ``det_close``, ``identifier``, ``ecu``,
     ``controller``; their steps are ``steps[block]``.
     """
@@ -101,12 +102,17 @@ class Bench:
     def __init__(self, scenario: Scenario, reference: Optional[Reference] = None,
                  faults: Optional[List[Fault]] = None,
                  monitor_config: Optional[MonitorConfig] = None,
-                 steps: Optional[Mapping[str, Callable]] = None):
+                 steps: Optional[Mapping[str, Callable]] = None,
+                 params: Optional[Mapping[str, Mapping[str, Any]]] = None):
         self.scenario = sc = scenario
         ts = sc.sample_time_s
         self.Ts = ts
         self.reference = reference if reference is not None else reference_for(scenario)
         values = scenario_parameters(sc, self.reference)
+        for block, extra in (params or {}).items():  # (a user's block class's own, say)
+            target = [b for b in values if b != '*'] if block == '*' else [block]
+            for b in target:
+                values.setdefault(b, {}).update(extra)
         self._values = values
         factories = dict(steps or {})
         unknown = sorted(set(factories) - set(TRACE_BLOCKS))

@@ -113,9 +113,14 @@ class BlockStep:
     observe: Optional[Callable] = None
     #: The record while down before any sample (a subclass sets its rest output).
     rest: Any = None
+    #: A user's block class's own parameters (:class:`ceva_ros.core.paramspec.ParamSpec`):
+    #: the node that runs it declares them; :attr:`values` holds them checked, defaults filled.
+    PARAMS: Tuple = ()
 
     def __init__(self, values: Optional[Mapping[str, Any]] = None, period: float = 1e-3):
         self.values = dict(values or {})
+        for spec in self.PARAMS:  # (a block class's own parameters: their defaults, checked)
+            self.values[spec.name] = spec.check(self.values.get(spec.name, spec.default))
         self.period = period
         self.faults = None
         self.findings: Mapping[str, str] = {}
@@ -153,17 +158,18 @@ def check_step(step) -> None:
     block = getattr(step, 'block', None)
     if block is None or not isinstance(getattr(step, 'inputs', None), tuple):
         raise ValueError(f'step {step!r}: needs block and inputs / outputs tuples of wire keys')
+    name = step.__name__ if isinstance(step, type) else type(step).__name__
     unknown = sorted(set(step.inputs) - set(inputs_of(block)))
     if unknown:
-        raise ValueError(f'step {type(step).__name__}: {", ".join(unknown)} not an input of '
+        raise ValueError(f'step {name}: {", ".join(unknown)} not an input of '
                          f'{block}; allowed: {", ".join(inputs_of(block))}')
     unknown = sorted(set(step.outputs) - set(outputs_of(block)))
     if unknown:
-        raise ValueError(f'step {type(step).__name__}: {", ".join(unknown)} not an output of '
+        raise ValueError(f'step {name}: {", ".join(unknown)} not an output of '
                          f'{block}; allowed: {", ".join(outputs_of(block))}')
     missing = sorted(set(step.inputs) - set(step.defaults))
     if missing:
-        raise ValueError(f'step {type(step).__name__}: no default for {", ".join(missing)}')
+        raise ValueError(f'step {name}: no default for {", ".join(missing)}')
 
 
 class PlantEmulatorStep(BlockStep):

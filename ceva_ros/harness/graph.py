@@ -14,7 +14,7 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
 from ceva_ros.core.bench import reference_for, Scenario
 from ceva_ros.core.ecu import EcuConfig
-from ceva_ros.core.wiring import scenario_parameters, WIRES
+from ceva_ros.core.wiring import inputs_of, scenario_parameters, WIRES
 from ceva_ros.harness import report as _report
 from ceva_ros.harness.collect import make_collector, WATCHED
 from ceva_ros.harness.launch import clean_shared_memory, fqn, Processes, release
@@ -50,7 +50,10 @@ class Graph:
     1 kHz). ``groups``: the layout (see the module docstring). ``external``: node name ->
     command (argv list) of a process that takes its place, or None (someone else starts it).
     ``replace``: node name -> class/factory of an in-process replacement (in-process layout).
-    ``scheduler_params``: extra group parameters (``spin_margin_s``, ...) for every group.
+    ``params``: node -> parameter values over the scenario's (``'*'``: every node; the group
+    parameters ``spin_margin_s``, ``samples``, ...; ``block_class``: a user's block class in
+    that node's place, :mod:`ceva_ros.core.plugins`), checked against the nodes' specs
+    before anything starts (:class:`ceva_ros.nodes.paramcheck.ParamsRefused`).
     ``watch``: signals a DDS observer in this process takes live, with their one-hop latency
     (``collector.raw``, ``collector.arrivals``: kill tests, the benchmark's light-observer
     figure); the results never need it. ``prefixes``: group
@@ -68,7 +71,7 @@ class Graph:
                  external: Optional[Dict[str, Optional[Sequence[str]]]] = None,
                  replace: Optional[Dict[str, Callable[..., Any]]] = None,
                  discovery_timeout_s: float = 30.0, log=None, watch=None,
-                 scheduler_params: Optional[Dict[str, Any]] = None,
+                 params: Optional[Dict[str, Dict[str, Any]]] = None,
                  prefixes: Optional[Dict[str, Sequence[str]]] = None,
                  faults_file: Optional[str] = None):
         if mode not in ('lockstep', 'realtime'):
@@ -102,8 +105,11 @@ class Graph:
         self._t0 = time.monotonic()
         self._phase('the 40 degC reference (compiles the plant kernels on a cold cache)')
         self.reference = reference_for(scenario)
-        self.params = node_params(scenario, mode, self.reference)
-        self.params['*'].update(scheduler_params or {})
+        from ceva_ros.nodes import paramcheck
+        self.params = paramcheck.merge(node_params(scenario, mode, self.reference), params)
+        # (ParamsRefused: one line naming the node, the parameter and its range)
+        self.params = paramcheck.merge(self.params, paramcheck.check(self.params,
+                                                                     self.bench_nodes))
         self.params['*']['start_at_s'] = -1.0  # held until released on one sample
         self.crashes: List[list] = []
         if faults_file:
@@ -199,7 +205,7 @@ class Graph:
         self.planned = n
         from ceva_ros.ros.samplelog import LogReader, SampleLog
         self.log_dir = tempfile.mkdtemp(prefix='ceva-run-')
-        # (scheduler_params sample_log_dir '': no group records, as a benchmark's bare run)
+        # (params '*' sample_log_dir '': no group records, as a benchmark's bare run)
         self.params['*'].setdefault('sample_log_dir', self.log_dir)
         self.logs = LogReader(self.log_dir)
         try:
@@ -249,7 +255,7 @@ class Graph:
         self.processes = Processes(self.domain_id, self.log)
         values = {}
         common = dict(self.params['*'])
-        common.setdefault('samples', int(n))  # scheduler_params samples=0: run until stopped
+        common.setdefault('samples', int(n))  # params '*' samples=0: run until stopped
         for g in groups:
             for name in g:
                 values[name] = common | self.params.get(name, {})
@@ -326,6 +332,36 @@ class Graph:
                                f'uses this one\'s names: {"; ".join(found)} (choose another '
                                '--domain-id or --namespace)')
 
+    def block_failures(self) -> List[str]:
+        """
+        Return ``node: what it raised`` for every node whose user's block class raised.
+
+        In-process nodes say it themselves; those of other processes on /diagnostics
+        (``block_raised``, published at once when it happens).
+        """
+        out = []
+        for node in self.nodes:
+            if getattr(node, 'block_failure', None) is not None:
+                out.append(f'{node.get_name()}: {node.faults.active.get("block_raised")}')
+        if self.collector is not None:
+            ns = self.namespace.rstrip('/')
+            for name in self.bench_nodes:
+                if self.group is not None and name in self.group.members:
+                    continue
+                for values in self.collector.diag.get(f'{ns}/{name}', [])[-1:]:
+                    for part in values.get('faults', '').split('; '):
+                        if part.startswith('block_raised: '):
+                            out.append(f'{name}: {part[len("block_raised: "):]}')
+        return out
+
+    def _takes(self, node: str) -> tuple:
+        """Return the wires ``node`` takes (its block class's inputs, if it is given one)."""
+        spec = self.params.get(node, {}).get('block_class')
+        if spec:
+            from ceva_ros.core.plugins import load_block_class
+            return load_block_class(spec, node).inputs
+        return inputs_of(node)
+
     def _expected_subscribers(self) -> Dict[str, int]:
         """DDS subscribers every 1 kHz signal must have before the release."""
         where = {n: i for i, g in enumerate(self.layout) for n in g}
@@ -336,7 +372,8 @@ class Graph:
                 continue  # an external producer: its subscribers are ours, counted below
             own = where[wire.producer]
             # one subscription per consuming process (its inputs of a topic share it)
-            cross = len({where[c] for c in wire.consumers if c in where and where[c] != own})
+            cross = len({where[c] for c in wire.consumers
+                         if c in where and where[c] != own and key in self._takes(c)})
             via_dds = key in self.watch and key not in self._local_keys()
             out[t.name] = cross + int(via_dds)
         return out
@@ -455,7 +492,8 @@ class Graph:
         self.release_groups()
         procs = len(self.layout) - (1 if self.in_process else 0)
         last = [0, time.monotonic()]
-        dead = []
+        dead: List[str] = []
+        failed: List[str] = []
 
         def enough():
             self._crash_schedule()
@@ -468,7 +506,8 @@ class Graph:
             last[1] = now
             self.logs.update()
             dead[:] = self._dead()
-            if dead:
+            failed[:] = self.block_failures()
+            if dead or failed:
                 return True
             got = self._progress()
             if progress is not None and got - last[0] >= 1000:
@@ -481,6 +520,10 @@ class Graph:
             live.feed(self)
         if dead:
             raise RuntimeError(f'a bench process died during the run: {"; ".join(dead)}')
+        failed = failed or self.block_failures()
+        if failed:
+            raise RuntimeError('a block class raised, its node is in its safe state: '
+                               + '; '.join(failed))
         if not ok:
             stall = ''
             if self.lockstep:

@@ -22,12 +22,12 @@ def config_files() -> Dict[str, Tuple[str, List]]:
     from ceva_ros.core.sensors import DETECTOR_SPECS, LASER_SPECS
     from ceva_ros.core.emulator import EMULATOR_SPECS, LASER_PREFIX
     from ceva_ros.core.wiring import inputs_of
-    from ceva_ros.ros.base_node import BASE_SPECS
+    from ceva_ros.ros.base_node import BASE_SPECS, BLOCK_CLASS_SPEC
     from ceva_ros.ros.faults import node_fault_specs
 
     def faults(block):
         return node_fault_specs(block, inputs_of(block))
-    base = list(BASE_SPECS)
+    base = list(BASE_SPECS) + [BLOCK_CLASS_SPEC]
     return {
         'plant_emulator': (
             'plant_emulator: CEVA plant (eqs 1-5) and laser sensor (Table 1)',

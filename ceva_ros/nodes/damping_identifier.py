@@ -10,7 +10,6 @@ every sample: ``identifier/b_hat``.
 import sys
 
 from ceva_ros.core.identifier import IDENTIFIER_SPECS
-from ceva_ros.core.steps import make_step
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.signals import B_HAT_RANGE, bus_value, parse_command, parse_laser_lift
 from ceva_ros.ros.stepnode import channel_writer, StepNode
@@ -23,7 +22,7 @@ class DampingIdentifierNode(StepNode):
 
     def __init__(self, node_name: str = 'damping_identifier', **kwargs):
         super().__init__(node_name, core_specs=IDENTIFIER_SPECS.values(), **kwargs)
-        self.add_step_inputs(make_step(self.block, self.params, self.Ts),
+        self.add_step_inputs(self.block_step(),
                              {'laser_lift': parse_laser_lift, 'servo_command': parse_command},
                              safe_state='no adaptation (b_hat held) until it is back')
         self.lift = self.inputs['laser_lift']

@@ -13,7 +13,6 @@ time_ref = command edge sample). ``kind`` (read-only) is ``open`` or ``close``.
 import sys
 
 from ceva_ros.core.sensors import DETECTOR_SPECS
-from ceva_ros.core.steps import make_step
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.codec import TimeReferenceCodec
 from ceva_ros.ros.signals import parse_command, parse_valve_lift
@@ -49,7 +48,7 @@ class DetectorNode(StepNode):
             if self.group.private:
                 self.group.members = frozenset([self.block])
         frozen = 'no measurement (contact state held, no event) until it is back'
-        self.add_step_inputs(make_step(self.block, self.params, self.Ts),
+        self.add_step_inputs(self.block_step(),
                              {'valve_state': parse_valve_lift, 'servo_command': parse_command},
                              safe_state=frozen)
         self.lift = self.inputs['valve_state']

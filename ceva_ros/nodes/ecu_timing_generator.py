@@ -11,7 +11,6 @@ sample indices on the wire frame).
 import sys
 
 from ceva_ros.core.ecu import check_pulse_width, ECU_SPECS
-from ceva_ros.core.steps import make_step
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.signals import COMMAND_MAX_V
 from ceva_ros.ros.stepnode import channel_writer, StepNode
@@ -32,7 +31,7 @@ class EcuTimingGeneratorNode(StepNode):
     def __init__(self, node_name: str = 'ecu_timing_generator', **kwargs):
         specs = [s for s in ECU_SPECS.values() if s.name not in _FIXED]
         super().__init__(node_name, core_specs=specs, settable=('rpm',), **kwargs)
-        self.add_step_inputs(make_step(self.block, self.params, self.Ts), {})
+        self.add_step_inputs(self.block_step(), {})
         self.step.rpm = self.params['rpm']
         self.out = JointOutput(self, 'ecu_desired')
         self.write = channel_writer(self.out, DESIRED_CHANNELS)

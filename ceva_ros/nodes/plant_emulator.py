@@ -25,7 +25,6 @@ import sys
 from ceva_ros.core.emulator import EMULATOR_SPECS, LASER_PREFIX
 from ceva_ros.core.plant import PLANT_SPECS
 from ceva_ros.core.sensors import LASER_SPECS
-from ceva_ros.core.steps import make_step
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.params import prefixed
 from ceva_ros.ros.signals import bus_value, LIFT_RANGE_M, parse_command
@@ -47,11 +46,12 @@ class PlantEmulatorNode(StepNode):
         super().__init__(node_name, core_specs=list(PLANT_SPECS.values()) + laser_specs,
                          node_specs=EMULATOR_SPECS, settable=('oil_temp_c',), **kwargs)
         self.add_step_inputs(
-            make_step(self.block, self.params, self.Ts), {'servo_command': parse_command},
+            self.block_step(), {'servo_command': parse_command},
             safe_state='servo valve de-energised (0 V), valve closing',
             faults={'servo_command': 'servo_command_lost'},
             input_defaults={'servo_command': 0.0})  # (the step: de-energised until the first)
-        self.core.warm_up()
+        if hasattr(self.core, 'warm_up'):  # (the built-in plant's kernels, before sample 0)
+            self.core.warm_up()
         self.command = self.inputs['servo_command']
         self.state_out = JointOutput(self, 'valve_state')
         self.write_state = channel_writer(self.state_out, STATE_CHANNELS)

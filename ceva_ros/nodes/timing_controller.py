@@ -13,7 +13,7 @@ import sys
 from ceva_ros.core.controller import CONTROLLER_SPECS
 from ceva_ros.core.ecu import EcuOutput
 from ceva_ros.core.monitors import MonitorConfig
-from ceva_ros.core.steps import LOST, make_step
+from ceva_ros.core.steps import CONTROLLER_REST, LOST
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.signals import (
     bus_value, COMMAND_MAX_V, parse_b_hat, parse_detector_state, parse_ecu_desired,
@@ -42,7 +42,7 @@ class TimingControllerNode(StepNode):
         fallback = ('K and the advances held at their last values'
                     if self.params['fallback'] == 'hold' else 'the open-loop schedule (K = 0)')
         self.add_step_inputs(
-            make_step(self.block, self.params, self.Ts),
+            self.block_step(),
             {'ecu_desired': parse_ecu_desired, 'open_detector_state': parse_detector_state,
              'close_detector_state': parse_detector_state, 'b_hat': parse_b_hat,
              'laser_lift': parse_laser_lift},
@@ -55,14 +55,15 @@ class TimingControllerNode(StepNode):
                 # the sensor monitor's third sensor (a plausibility check, not a control input)
                 'laser_lift': 'no laser plausibility check'})
         self.ecu = self.inputs['ecu_desired']
-        self.det_open = self.inputs['open_detector_state']
-        self.det_close = self.inputs['close_detector_state']
-        self.b_hat = self.inputs['b_hat']
-        self.laser = self.inputs['laser_lift']
+        self.det_open = self.inputs.get('open_detector_state')
+        self.det_close = self.inputs.get('close_detector_state')
+        self.b_hat = self.inputs.get('b_hat')
+        self.laser = self.inputs.get('laser_lift')
         self.step.use_monitors(MonitorConfig())
         self._monitored: set = set()
         self._arrivals: dict = {}
-        self._monitored_inputs = tuple((key, self.inputs[key]) for key in _MONITORED)
+        self._monitored_inputs = tuple((key, self.inputs[key]) for key in _MONITORED
+                                       if key in self.inputs)
         self._all_inputs = tuple(self.inputs.values())
         self.command_out = JointOutput(self, 'servo_command')
         self.write_command = channel_writer(self.command_out, ('command_v',))
@@ -88,7 +89,26 @@ class TimingControllerNode(StepNode):
     @property
     def degraded(self) -> dict:
         """Return the inputs the monitors make unusable now, ``{input: reason}``."""
-        return self.step.degraded
+        return getattr(self.step, 'degraded', {})
+
+    def safe_state_text(self) -> str:
+        """Say what the controller's safe state is: no command."""
+        return 'the node commands 0 V (valve seated) for the rest of the run'
+
+    def publish_safe(self, k: int) -> None:
+        """Sample ``k`` of the safe state: 0 V on ``servo/command``, the rest status."""
+        self.write_command((0.0,))
+        self.command_out.publish(k, 0.0)
+        self._write_status(CONTROLLER_REST)
+        self.status_out.publish(k)
+
+    def _write_status(self, out) -> None:
+        self.write_status((
+            float(out.k), float(out.k_open), float(out.k_close), out.e_timing_open_s,
+            out.e_timing_close_s, out.event_error_open_s, out.event_error_close_s,
+            1.0 if out.cycle_updated else 0.0, 1.0 if out.rpm_limited else 0.0,
+            1.0 if out.saturated else 0.0, 1.0 if out.late else 0.0,
+            1.0 if out.command_on else 0.0))
 
     def _ecu_output(self, v):
         """Return the schedule in the core's sample frame (an EcuOutput), checking its L."""
@@ -123,6 +143,8 @@ class TimingControllerNode(StepNode):
                     wire_faults = {}
                 wire_faults.update(inp.monitor.active())
         step = self.step
+        if step.observe is None:  # (a user's block class without monitors)
+            return
         step.observe(k, arrivals, wire_faults)
         found = step.findings
         if found or self._monitored:
@@ -137,18 +159,16 @@ class TimingControllerNode(StepNode):
         """Sample k: eq (14) command from the previous sample's preview, elapsed times, b_hat."""
         self._observe(k)
         values = self.step_inputs()
-        v = values['ecu_desired']
+        v = values.get('ecu_desired')
         if v is not None and v is not LOST:  # the schedule on the wire frame -> the core's
             values['ecu_desired'] = self._ecu_output(v)
         out = self.step.step(k, t, self.Ts, values, self.step_outputs)
-        self.write_command((out.command_v,))
-        self.command_out.publish(k, bus_value(out.command_v, 0.0, COMMAND_MAX_V))
-        self.write_status((
-            float(out.k), float(out.k_open), float(out.k_close), out.e_timing_open_s,
-            out.e_timing_close_s, out.event_error_open_s, out.event_error_close_s,
-            1.0 if out.cycle_updated else 0.0, 1.0 if out.rpm_limited else 0.0,
-            1.0 if out.saturated else 0.0, 1.0 if out.late else 0.0,
-            1.0 if out.command_on else 0.0))
+        command_v = float(self.step_outputs['servo_command'])
+        if not 0.0 <= command_v <= COMMAND_MAX_V:  # (a user's block: 0..12 V, as the wire)
+            raise ValueError(f'servo_command {command_v!r} V outside 0..{COMMAND_MAX_V:g} V')
+        self.write_command((command_v,))
+        self.command_out.publish(k, bus_value(command_v, 0.0, COMMAND_MAX_V))
+        self._write_status(out)
         self.status_out.publish(k)
 
     def extra_diagnostics(self):

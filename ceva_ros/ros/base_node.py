@@ -21,6 +21,7 @@ from typing import Any, Callable, Dict, Iterable, List, Optional
 
 from ceva_ros.core.monitors import WireMonitor, WireMonitorConfig
 from ceva_ros.core.paramspec import ParamSpec
+from ceva_ros.core.plugins import block_param_specs, load_block_class, PluginError
 from ceva_ros.core.wiring import inputs_of
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import finite, InputRefused, joint_values
@@ -94,6 +95,13 @@ BASE_SPECS = (
               'this counts as late', low=0.0, high=1.0),
 )
 
+#: The parameter of a step node that names a user's block class to run instead of the
+#: block's built-in step (:mod:`ceva_ros.core.plugins`); empty: the built-in step.
+BLOCK_CLASS_SPEC = ParamSpec(
+    'block_class', '', '1', "a user's block class that takes this block's place: "
+    'path/file.py:Class, package.module:Class or an entry point of ceva_ros.blocks '
+    "(ceva_ros.core.plugins); empty: the block's own step", read_only=True)
+
 #: Lockstep: a sample that has waited this long (s of wall time) for an input of a node is a
 #: fault of that node (``lockstep_stalled``), so that a dead producer shows in the health view.
 LOCKSTEP_STALL_S = 5.0
@@ -115,6 +123,8 @@ class CevaNode(Node):
     """
 
     block: Optional[str] = None
+    #: True for a node whose block a user's block class may take (``block_class``)
+    pluggable = False
 
     def __init__(self, node_name: str, core_specs: Iterable[ParamSpec] = (),
                  node_specs: Iterable[ParamSpec] = (), settable: Iterable[str] = (),
@@ -127,6 +137,10 @@ class CevaNode(Node):
         self.group = group
         fault_specs = node_fault_specs(self.block, inputs_of(self.block) if self.block else [])
         specs = list(BASE_SPECS) + list(node_specs) + list(core_specs) + fault_specs
+        #: the user's block class the node runs (``block_class``; None: the built-in step)
+        self.block_class = None
+        if self.pluggable:
+            specs += [BLOCK_CLASS_SPEC] + self._block_class_specs({s.name for s in specs})
         self._params = SpecParameters(
             self, specs, tuple(BASE_SETTABLE) + tuple(settable) +
             tuple(s.name for s in fault_specs), self._on_param_change, self.check_parameter)
@@ -173,6 +187,26 @@ class CevaNode(Node):
         self._diag_timer = self.create_timer(
             self.params['diagnostics_period_s'], self.publish_diagnostics, clock=self._steady)
         group.add(self)
+
+    def _block_class_specs(self, taken) -> List[ParamSpec]:
+        """Load the ``block_class`` given to this node, if any; return the parameters it adds."""
+        # ``-p NODE.block_class:=SPEC`` names one node of a group process (a plain ``-p``
+        # applies to all of them); ``block_class`` in the node's params-file section, or
+        # given to this node alone, works as well
+        ov = self._parameter_overrides
+        given = ov.get(f'{self.get_name()}.block_class') or ov.get('block_class')
+        spec = str(given.value) if given is not None and given.value else ''
+        if not spec:
+            return []
+        ov['block_class'] = Parameter('block_class', value=spec)  # (what the node declares)
+        cls = load_block_class(spec, self.block)  # PluginError: one line naming the spec
+        own = list(block_param_specs(cls))
+        clash = sorted(s.name for s in own if s.name in taken)
+        if clash:
+            raise PluginError(f'{spec}: PARAMS declares {", ".join(clash)}, which the '
+                              f'{self.block} node declares already (choose other names)')
+        self.block_class = cls
+        return own
 
     # --- building blocks for subclasses ---------------------------------------------------------
     def add_input(self, key: str, parse: Callable[[Any], Any], default: Any,
@@ -343,10 +377,14 @@ class CevaNode(Node):
             self.on_tick(k, t)
         except Exception as exc:  # never crash: report and keep ticking
             self.tick_errors += 1
-            self.set_fault('tick', f'{type(exc).__name__}: {exc}')
+            self.on_tick_error(k, t, exc)
         else:
             if 'tick' in self.faults.active:
                 self.clear_fault('tick')
+
+    def on_tick_error(self, k: int, t: float, exc: Exception) -> None:
+        """Sample ``k`` raised ``exc``: the ``tick`` fault names it (a subclass may do more)."""
+        self.set_fault('tick', f'{type(exc).__name__}: {exc}')
 
     # --- parameters -----------------------------------------------------------------------------
     def _on_param_change(self, name: str, value: Any) -> None:

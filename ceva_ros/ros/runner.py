@@ -89,6 +89,7 @@ def unknown_parameters(nodes) -> List[str]:
     declared, given = set(), set()
     for n in nodes:
         declared.update(n._parameters)
+        declared.add(f'{n.get_name()}.block_class')  # (``-p NODE.block_class:=``, one node's)
         given.update(getattr(n, '_parameter_overrides', {}) or {})
     return sorted(given - declared)
 

@@ -19,8 +19,12 @@ and the node's faults from what the step's monitors find.
 from operator import itemgetter
 from typing import Any, Callable, Dict, Mapping, Optional, Sequence
 
-from ceva_ros.core.steps import LOST
+from ceva_ros.core.steps import LOST, make_step
 from ceva_ros.ros.base_node import CevaNode
+
+#: The fault of a node whose user's block class raised (latched: the node stays in its safe
+#: state for the rest of the run; ERROR on /diagnostics, published at once).
+BLOCK_RAISED = 'block_raised'
 
 
 def channel_writer(output, names: Sequence[str]) -> Callable[[Sequence[float]], None]:
@@ -76,6 +80,53 @@ class StepNode(CevaNode):
     """
 
     step = None
+    pluggable = True
+    #: what the user's block class raised (None: it never did); the node is in its safe state
+    block_failure = None
+
+    def block_step(self):
+        """Build the node's step: the user's block class (``block_class``) or the block's own."""
+        return make_step(self.block, self.params, self.Ts, self.block_class)
+
+    def tick(self, k: int, steady_ns: int) -> None:
+        """Run sample ``k`` (:meth:`CevaNode.tick`), or its safe state after a block raised."""
+        if self.block_failure is None:
+            super().tick(k, steady_ns)
+            return
+        self.k = k
+        self.ticks += 1
+        self._window_ticks += 1
+        for inp in self.inputs.values():
+            inp.take(k)
+        self.publish_safe(k)
+
+    def on_tick_error(self, k: int, t: float, exc: Exception) -> None:
+        """
+        Sample ``k`` raised ``exc``: a user's block class puts the node in its safe state.
+
+        The node then publishes its safe outputs (:meth:`publish_safe`: the timing
+        controller 0 V, the valve seated) at every sample instead of calling the class again,
+        and ``block_raised`` (ERROR) names the exception on /diagnostics at once. A built-in
+        step's error is the ``tick`` fault as before.
+        """
+        if self.block_class is None:
+            super().on_tick_error(k, t, exc)
+            return
+        self.block_failure = (f'{self.block_class.__name__} raised {type(exc).__name__}: '
+                              f'{exc} at sample {k}')
+        self.set_fault(BLOCK_RAISED, f'{self.block_failure}, {self.safe_state_text()}')
+        self.publish_safe(k)
+        self.publish_diagnostics()
+
+    def safe_state_text(self) -> str:
+        """Say what the node publishes in its safe state (a shell overrides it)."""
+        return 'the node holds its outputs at their last values'
+
+    def publish_safe(self, k: int) -> None:
+        """Publish sample ``k`` of the safe state: every output as it stands (shells override)."""
+        for out in self.outputs.values():
+            if hasattr(out, 'position'):
+                out.publish(k)
 
     def add_step_inputs(self, step, parsers: Mapping[str, Callable], safe_state: str = '',
                         faults: Optional[Mapping[str, str]] = None,
