@@ -46,18 +46,21 @@ class FixedAdvanceController(CevaNode):
         self.ecu = self.add_input('ecu_desired', parse_ecu_desired, None)
         self.command_out = JointOutput(self, 'servo_command')
         self.status_out = JointOutput(self, 'controller_status')
-        self.preview = {}  # wire sample -> desired command state at that sample
         self.start()
 
     def on_tick(self, k: int, t: float) -> None:
-        """Sample k: remember the newest preview sample, issue the one ``advance`` ahead."""
+        """
+        Sample k: command on between the schedule's edges, each ``advance`` samples earlier.
+
+        The schedule is the newest ``ecu/desired`` (its command edges, on the wire's sample
+        indices); when a sample of it is late or lost, the input holds the newest one, so the
+        command follows the schedule it previewed and never chatters. Lost (nothing for
+        ``input_timeout_s``: its ``ecu_desired_lost`` fault): the command is 0 V.
+        """
         ecu = self.ecu.value  # parse_ecu_desired: the ecu/desired channels by name
-        if ecu is not None:
-            self.preview[self.ecu.value_sample + ecu.preview_samples] = ecu.preview_on
         advance = self.params['advance_samples']
-        on = self.preview.pop(k + advance, False)
-        for old in [s for s in self.preview if s < k + advance]:
-            del self.preview[old]
+        on = ecu is not None and self.ecu.fault not in self.faults.active and \
+            ecu.open_command_sample - advance <= k < ecu.close_command_sample - advance
         self.command_out['command_v'] = COMMAND_MAX_V if on else 0.0
         self.command_out.publish(k)
         status = self.status_out  # controller/status channels (docs/interfaces.md)

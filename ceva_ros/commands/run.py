@@ -239,6 +239,12 @@ def run(args) -> int:
                 f'parameters for {external[0]}: it is --external (its own process takes its '
                 'parameters)')
         params = paramcheck.merge(params, paramcheck.check(params, bench_nodes))
+        # the scenario's values too (the ECU's reference times are the run's own: the
+        # graph computes them and checks them again)
+        from types import SimpleNamespace
+        from ceva_ros.core.wiring import scenario_parameters
+        ref = SimpleNamespace(opening_elapsed_s=7e-3, closing_elapsed_s=6e-3)
+        paramcheck.check(paramcheck.merge(scenario_parameters(sc, ref), params), bench_nodes)
     except ValueError as exc:
         return checks.refuse('ceva-bench run', checks.UsageError(str(exc)))
     if args.mode == 'offline':

@@ -162,7 +162,10 @@ class TimingControllerNode(StepNode):
         v = values.get('ecu_desired')
         if v is not None and v is not LOST:  # the schedule on the wire frame -> the core's
             values['ecu_desired'] = self._ecu_output(v)
-        out = self.step.step(k, t, self.Ts, values, self.step_outputs)
+        # (a user's block class counts samples as offline, from its first: the frame of the
+        # schedule it is given)
+        kk = k if self.block_class is None else k - self.k_origin
+        out = self.step.step(kk, t, self.Ts, values, self.step_outputs)
         command_v = float(self.step_outputs['servo_command'])
         if not 0.0 <= command_v <= COMMAND_MAX_V:  # (a user's block: 0..12 V, as the wire)
             raise ValueError(f'servo_command {command_v!r} V outside 0..{COMMAND_MAX_V:g} V')
