@@ -1,7 +1,9 @@
 """
-A user's block class in a bench node's place: loaded by spec, run offline, in-process and in
-the MicroAutoBox process, in lockstep and real time; refused in one line when it cannot be
-used; in its node's safe state when it raises.
+A user's block class in a bench node's place.
+
+It is loaded by spec and run offline, in-process and in the MicroAutoBox process, in lockstep
+and real time; refused in one line when it cannot be used; in its node's safe state when it
+raises.
 
 The class under test advances both command edges of the open-loop schedule by a fixed number
 of samples (a planted value: at constant oil temperature the valve's events move by exactly
@@ -23,7 +25,7 @@ import pytest
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CEVA = [sys.executable, '-m', 'ceva_ros.cli']
 
-FIXED = '''
+FIXED = """
 import math
 from ceva_ros.core.controller import ControllerOutput
 from ceva_ros.core.paramspec import ParamSpec
@@ -67,7 +69,7 @@ class Clash(Fixed):
 
 
 NOT_A_BLOCK = 3
-'''
+"""
 
 
 @pytest.fixture(scope='module')
@@ -141,8 +143,8 @@ def test_a_block_class_in_the_microautobox_process_in_real_time(plugin):
     params = {'timing_controller': {'block_class': f'{plugin}:Fixed', 'advance_samples': 4},
               '*': {'input_wait_s': 3e-4, 'max_catch_up_samples': 100}}
     report = run_graph(sc, 'realtime', 'bench', params=params)
-    errors = [e for c in report['cycles'] for e in (c['opening_error_ms'],
-                                                   c['closing_error_ms'])]
+    errors = [e for c in report['cycles']
+              for e in (c['opening_error_ms'], c['closing_error_ms'])]
     assert len(report['cycles']) == 8
     # the command follows the schedule it holds: a late sample moves an edge by at most the
     # samples it was late, so all but a few events are the planted 4 ms early (to 0.5 ms)
@@ -197,7 +199,7 @@ def test_run_refuses_node_parameters_before_anything_starts(argv, text, capsys):
 
 def test_a_params_file_in_the_ros_format(tmp_path, plugin):
     good = tmp_path / 'p.yaml'
-    good.write_text(textwrap.dedent(f'''
+    good.write_text(textwrap.dedent(f"""
         /**:
           ros__parameters:
             input_timeout_s: 0.03
@@ -205,7 +207,7 @@ def test_a_params_file_in_the_ros_format(tmp_path, plugin):
           ros__parameters:
             block_class: {plugin}:Fixed
             advance_samples: 2
-        '''))
+        """))
     got = paramcheck.load_params_file(str(good))
     assert got == {'*': {'input_timeout_s': 0.03},
                    'timing_controller': {'block_class': f'{plugin}:Fixed',
