@@ -7,17 +7,24 @@ __ns:=NS`` (the run's file keyed by fully qualified node name, so that every nod
 values), with ``ROS_AUTOMATIC_DISCOVERY_RANGE`` (LOCALHOST unless the caller's environment says
 otherwise) and the run's ``ROS_DOMAIN_ID``. An external node's command gets the run's group
 parameters (``Ts``, ``lockstep``, ``start_at_s``) and the namespace. The groups start held
-(``start_at_s`` -1); :func:`release` starts them all on one sample.
+(``start_at_s`` -1); :func:`release` starts them all on one sample. Every process is tied to the
+one that starts it (:mod:`ceva_ros.ros.parentwatch`): it ends when that one dies, however.
 """
 
 import os
+import re
+import signal
 import subprocess
 import sys
 import tempfile
 import time
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
-from ceva_ros.nodes.registry import NODES
+from ceva_ros.nodes.registry import GROUP_EXECUTABLES, group_name, NODES
+from ceva_ros.ros.parentwatch import child_env
+
+#: A line of a ROS logger (``[INFO] [stamp] [name]: ...``): not what a dead process said.
+_ROS_LOG_LINE = re.compile(r'^\[(DEBUG|INFO|WARN|ERROR|FATAL)\] \[')
 
 
 def config_dir() -> str:
@@ -115,7 +122,9 @@ class Processes:
         for stem in dict.fromkeys(NODES[n].params_file for n in names):
             cmd += ['--params-file', os.path.join(cfg, stem)]
         cmd += ['--params-file', run_yaml, '-r', f'__ns:={namespace}', *extra]
-        self.start(','.join(names), cmd)
+        exe = group_name(names)  # (hardware, microautobox: the paper's two sides)
+        self.start(','.join(names), cmd, f'process group {",".join(names)}' +
+                   (f' ({exe})' if exe in GROUP_EXECUTABLES and len(names) > 1 else ''))
 
     def process(self, label: str):
         """Return the running process started as ``label`` (a group's ``a,b,c``, an external)."""
@@ -129,18 +138,25 @@ class Processes:
         """Start a user's node that takes the place of bench node ``name``."""
         cmd = list(command) + ['--ros-args', '--params-file', run_yaml,
                                '-r', f'__ns:={namespace}']
-        self.start(name, cmd)
+        self.start(name, cmd, f'external node {name}')
 
-    def start(self, label: str, cmd: List[str]) -> None:
-        """Start one process (its stderr goes to a file: a pipe nobody reads would fill)."""
+    def start(self, label: str, cmd: List[str], title: Optional[str] = None) -> None:
+        """
+        Start one process (its stderr goes to a file: a pipe nobody reads would fill).
+
+        ``title`` names the process in what :meth:`dead` says (default: ``label``). The process
+        is tied to this one (:func:`ceva_ros.ros.parentwatch.child_env`).
+        """
         self.log(f'start {label}')
         n = len(self.procs)
         err = open(os.path.join(self._dir.name, f'{n}.stderr'), 'w')
         try:
-            p = subprocess.Popen(cmd, env=self.env, stdout=subprocess.DEVNULL, stderr=err)
+            p = subprocess.Popen(cmd, env=child_env(self.env), stdout=subprocess.DEVNULL,
+                                 stderr=err)
         finally:
             err.close()
         p.stderr_path = err.name
+        p.title = title or label
         self.procs.append((label, p))
 
     def stderr_tail(self, p, n: int = 500) -> str:
@@ -151,11 +167,29 @@ class Processes:
         except OSError:
             return ''
 
+    def last_words(self, p) -> str:
+        """Return the last line a process wrote to stderr that is not a ROS log line ('')."""
+        for line in reversed(self.stderr_tail(p, 2000).splitlines()):
+            line = ' '.join(line.split())
+            if line and not _ROS_LOG_LINE.match(line):
+                return line[:300]
+        return ''
+
     def dead(self) -> List[str]:
-        """Return the processes that exited, with their status and the end of their stderr."""
-        return [f'{label} exited {p.returncode}: {self.stderr_tail(p)}'
-                for label, p in self.procs if p.poll() is not None and not
-                getattr(p, 'killed', False)]
+        """
+        Return one line for each process that exited and was not killed on purpose.
+
+        ``process group NODES (NAME) exited with status S`` (a signal: ``-9 (SIGKILL)``), then
+        what the process said last on stderr, if anything but ROS log lines.
+        """
+        out = []
+        for label, p in self.procs:
+            if p.poll() is None or getattr(p, 'killed', False):
+                continue
+            said = self.last_words(p)
+            out.append(f'{getattr(p, "title", label)} exited with status '
+                       f'{exit_status(p.returncode)}' + (f': {said}' if said else ''))
+        return out
 
     def stop(self) -> None:
         """SIGINT to every process, then SIGKILL after a bounded wait."""
@@ -170,6 +204,16 @@ class Processes:
                 p.wait()
         self.procs = []
         self._dir.cleanup()
+
+
+def exit_status(returncode: int) -> str:
+    """Return a process's exit status as text: ``2``, or ``-9 (SIGKILL)`` for a signal."""
+    if returncode is not None and returncode < 0:
+        try:
+            return f'{returncode} ({signal.Signals(-returncode).name})'
+        except ValueError:
+            return f'{returncode} (signal {-returncode})'
+    return str(returncode)
 
 
 def release(node, executor, targets: Sequence[str], value: float, timeout_s: float,

@@ -3,7 +3,9 @@ Running the recorder as a program: shared options, the main loop, and a subproce
 
 ``bag_recorder`` (node executable) and ``ceva-bench record`` both call ``run_recorder``;
 ``RecorderProcess`` starts ``bag_recorder`` in its own process (what ``ceva-bench run --record``
-uses, so that recording never competes with the graph for one interpreter's GIL).
+uses, so that recording never competes with the graph for one interpreter's GIL). A recorder it
+starts is tied to the process that started it (:mod:`ceva_ros.ros.parentwatch`): when that one
+dies, however, the recorder closes its bag and exits.
 """
 
 import argparse
@@ -68,7 +70,14 @@ def check_record_arguments(args):
 
 
 def run_recorder(args, prog='bag_recorder'):
-    """Record until SIGINT/SIGTERM (or ``--duration``); return the process exit code."""
+    """
+    Record until SIGINT/SIGTERM (or ``--duration``); return the process exit code.
+
+    Started by a :class:`RecorderProcess`, SIGTERM also comes when the process that started it
+    dies (:func:`ceva_ros.ros.parentwatch.tie_to_parent`): the bag is closed all the same.
+    """
+    from ceva_ros.ros.parentwatch import tie_to_parent
+    tie_to_parent()
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     from .bagio import BagError
     from .recorder import Recorder
@@ -178,7 +187,8 @@ class RecorderProcess:
 
     def start(self, timeout=30.0):
         """Start the recorder and wait until its bag is open."""
-        self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=subprocess.PIPE,
+        from ceva_ros.ros.parentwatch import child_env
+        self.proc = subprocess.Popen(self.cmd, env=child_env(self.env), stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True)
         for stream, sink in ((self.proc.stdout, self.lines), (self.proc.stderr, self.errors)):
             threading.Thread(target=self._pump, args=(stream, sink), daemon=True).start()

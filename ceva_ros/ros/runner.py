@@ -3,9 +3,11 @@ The process runner: the ``main()`` of every bench executable.
 
 :func:`run_node` starts rclpy with the process's arguments (``--ros-args --params-file ...
 -p ... -r __ns:=...``), builds the process group's nodes, runs its sample clock until SIGINT or
-SIGTERM and tears everything down. LOCALHOST discovery unless the user set otherwise. A user's
-mistake (a bad parameter value, a missing or malformed params file, an invalid namespace or
-node name) ends the process with status 2 and one line naming it, never a traceback.
+SIGTERM and tears everything down; a process started by the harness also stops so when the
+process that started it dies (:mod:`ceva_ros.ros.parentwatch`). LOCALHOST discovery unless the
+user set otherwise. A user's mistake (a bad parameter value, a missing or malformed params
+file, an invalid namespace or node name) ends the process with status 2 and one line naming it,
+never a traceback.
 """
 
 import gc
@@ -15,6 +17,7 @@ import sys
 from typing import Any, Callable, List, Optional
 
 from ceva_ros.ros.group import ProcessGroup
+from ceva_ros.ros.parentwatch import tie_to_parent
 
 import rclpy
 from rclpy.signals import SignalHandlerOptions
@@ -119,6 +122,7 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
     list of them (all in one executor). The group's sample clock drives the process; a lockstep
     group runs as its inputs arrive.
     """
+    tie_to_parent()  # SIGTERM (the way out below) when the process that started this one dies
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
