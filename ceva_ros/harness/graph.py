@@ -32,6 +32,9 @@ CLASH_SETTLE_S = 0.5
 #: Lockstep: a run's result is taken no sooner than this long (s) after this process joined the
 #: domain, so that another graph sharing its names has had discovery's first rounds to show.
 CLASH_FINAL_S = 1.0
+#: A process died during the run: the others have this long (s) to stop on SIGINT before they
+#: are killed, so that the run ends within seconds of the death.
+DEAD_STOP_GRACE_S = 2.0
 
 
 def node_params(scenario: Scenario, mode: str, reference=None) -> Dict[str, Dict[str, Any]]:
@@ -518,7 +521,8 @@ class Graph:
         ok = self._spin(enough, budget)
         if live is not None:
             live.feed(self)
-        if dead:
+        if dead:  # the run is lost: the others get a short grace, the run ends at once
+            self.processes.stop(DEAD_STOP_GRACE_S)
             raise RuntimeError(f'a bench process died during the run: {"; ".join(dead)}')
         failed = failed or self.block_failures()
         if failed:

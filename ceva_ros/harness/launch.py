@@ -23,6 +23,9 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple
 from ceva_ros.nodes.registry import GROUP_EXECUTABLES, group_name, NODES
 from ceva_ros.ros.parentwatch import child_env
 
+#: Seconds the processes of a run have to stop on SIGINT before they are killed.
+STOP_GRACE_S = 10.0
+
 #: A line of a ROS logger (``[INFO] [stamp] [name]: ...``): not what a dead process said.
 _ROS_LOG_LINE = re.compile(r'^\[(DEBUG|INFO|WARN|ERROR|FATAL)\] \[')
 
@@ -191,14 +194,15 @@ class Processes:
                        f'{exit_status(p.returncode)}' + (f': {said}' if said else ''))
         return out
 
-    def stop(self) -> None:
-        """SIGINT to every process, then SIGKILL after a bounded wait."""
+    def stop(self, grace_s: float = STOP_GRACE_S) -> None:
+        """SIGINT to every process, then SIGKILL to those still there ``grace_s`` later."""
         for _, p in self.procs:
             if p.poll() is None:
                 p.send_signal(2)
+        end = time.monotonic() + grace_s
         for _, p in self.procs:
             try:
-                p.wait(timeout=10)
+                p.wait(timeout=max(end - time.monotonic(), 0.0))
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
