@@ -243,6 +243,29 @@ def test_relative_namespace_is_made_absolute(capfd, monkeypatch):
             checks.namespace('--namespace', bad)
 
 
+EMPTY_FAULTS = [
+    ('', 'empty file (0 bytes)'),
+    ('\n\n  \n', 'only blank lines'),
+    ('# faults of the cold start\n  # (none yet)\n', 'only comments'),
+    ('---\n', 'an empty YAML document'),
+    ('[]\n', 'an empty list of faults'),
+    ('faults: []  # to do\n', 'an empty list of faults'),
+    ('faults:\n', 'an empty list of faults'),
+]
+
+
+@pytest.mark.parametrize('mode', ['lockstep', 'offline'])
+@pytest.mark.parametrize('text,what', EMPTY_FAULTS, ids=[w for _, w in EMPTY_FAULTS])
+def test_an_empty_faults_file_is_refused_in_one_line(text, what, mode, tmp_path, capfd,
+                                                     no_work):
+    path = tmp_path / 'faults.yaml'
+    path.write_text(text)
+    rc, out, err = call(['run', '--cycles', '1', '--mode', mode, '--faults', str(path)], capfd)
+    assert rc == 2, err
+    line = one_line(err, f'faults file {path}', what, 'no fault entries')
+    assert line.startswith('ceva-bench run: --faults ') and out == ''
+
+
 def test_domain_id_from_a_broken_environment(capfd, no_work, monkeypatch):
     monkeypatch.setenv('ROS_DOMAIN_ID', 'abc')
     rc, _, err = call(['run', '--cycles', '1'], capfd)

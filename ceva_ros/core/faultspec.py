@@ -324,7 +324,10 @@ def load_faults(path_or_text) -> List[Fault]:
         - {fault: crash, target: ecu_timing_generator, start_s: 3.0, duration_s: 0.2}
 
     A bad entry raises ValueError naming the entry (its number, 1 = the first, and its index),
-    the field and the allowed values.
+    the field and the allowed values. A file that holds no fault (zero bytes, only comments or
+    blank lines, an empty list, ``faults:`` with nothing under it) is refused the same way,
+    naming the file and which of these it is: a scenario file is given to inject faults, so an
+    empty one is a mistake (YAML text may be empty: no faults).
     """
     import yaml
     text, where = _read(path_or_text)
@@ -335,7 +338,11 @@ def load_faults(path_or_text) -> List[Fault]:
         at = f' line {mark.line + 1}' if mark is not None else ''
         raise ValueError(f'{where}:{at} not valid YAML ({getattr(exc, "problem", exc)})') \
             from None
+    is_file = where != 'faults'
     if doc is None:
+        if is_file:
+            raise ValueError(f'{where}: {_emptiness(text)}, no fault entries (a scenario file '
+                             'lists at least one, docs/faults.md)')
         return []
     if isinstance(doc, dict):
         if set(doc) != {'faults'}:
@@ -344,7 +351,22 @@ def load_faults(path_or_text) -> List[Fault]:
         doc = doc['faults'] or []
     if not isinstance(doc, list):
         raise ValueError(f'{where}: expected a list of fault entries, got {type(doc).__name__}')
+    if not doc and is_file:
+        raise ValueError(f'{where}: an empty list of faults, no fault entries (a scenario '
+                         'file lists at least one, docs/faults.md)')
     return [_entry(i, e, where) for i, e in enumerate(doc)]
+
+
+def _emptiness(text: str) -> str:
+    """Say what a YAML text whose document is null is: empty, blank, comments, a null."""
+    if not text:
+        return 'empty file (0 bytes)'
+    lines = [line.strip() for line in text.splitlines()]
+    if not any(lines):
+        return 'only blank lines'
+    if all(not line or line.startswith('#') for line in lines):
+        return 'only comments'
+    return 'an empty YAML document'
 
 
 def _read(path_or_text) -> Tuple[str, str]:
