@@ -37,6 +37,11 @@ CLASH_FINAL_S = 1.0
 DEAD_STOP_GRACE_S = 2.0
 
 
+#: Refusals of an external node's wire for the other time mode's reason that name it.
+EXTERNAL_REFUSED_MIN = 50
+EXTERNAL_MARK = 'external: '
+
+
 def node_params(scenario: Scenario, mode: str, reference=None) -> Dict[str, Dict[str, Any]]:
     """Parameters of each node for a scenario and mode (``'*'``: every node)."""
     ref = reference if reference is not None else reference_for(scenario)
@@ -129,6 +134,7 @@ class Graph:
         self.samples_run = 0
         self.wall_s = 0.0
         self.released = False
+        self._mistakes_checked = 0.0
 
     def _phase(self, what: str) -> None:
         """Say which start-up phase begins (and how long the start has taken so far)."""
@@ -280,9 +286,18 @@ class Graph:
         ns = self.namespace.rstrip('/')
         expected = self._expected_subscribers()
 
+        mistakes: List[str] = []
+        checked = [time.monotonic()]
+
         def ready():
             if self._dead():
                 return True
+            now = time.monotonic()
+            if self.external and now - checked[0] > 0.5:  # (an external node's mistakes)
+                checked[0] = now
+                mistakes[:] = self.external_mistakes()
+                if mistakes:
+                    return True
             if not self.collector.matched():
                 return False
             for name, want in expected.items():
@@ -293,6 +308,8 @@ class Graph:
         dead = self._dead()
         if dead:
             raise RuntimeError('bench process(es) failed to start: ' + '; '.join(dead))
+        if mistakes:
+            raise RuntimeError('an external node does not fit the bench: ' + '; '.join(mistakes))
         if not ok:
             raise TimeoutError(f'graph not matched after {self.discovery_timeout_s:g} s '
                                '(discovery): check ROS_DOMAIN_ID / ROS_AUTOMATIC_DISCOVERY_RANGE')
@@ -328,12 +345,75 @@ class Graph:
                     out.append(f'{name}: {f}')
         return out
 
+    def external_mistakes(self) -> List[str]:
+        """
+        Return what says an external node cannot work with this bench, from the graph.
+
+        Found from what the bench sees, within a second or two: an external node of this
+        name in another namespace (and none in this one); one whose /diagnostics says another
+        time mode or another ``Ts``; or, for any node (a plain rclpy one too), its wires
+        refused by the bench's consumers as a node of the other time mode stamps them
+        (``ahead of clock`` in lockstep: wall-clock stamps; ``stale`` in real time: sample
+        times from zero).
+        """
+        if not self.external:
+            return []
+        ns = self.namespace.rstrip('/')
+        out = []
+        names = self.collector.get_node_names_and_namespaces()
+        want = 'lockstep' if self.lockstep else 'realtime'
+        fix = '-p lockstep:=true' if self.lockstep else 'without -p lockstep:=true'
+        for ext in self.external:
+            if not any(nm == ext and nsp.rstrip('/') == ns for nm, nsp in names):
+                other = sorted({nsp for nm, nsp in names if nm == ext})
+                if other:
+                    out.append(f'{ext} runs in namespace {other[0]}, the bench in '
+                               f'{self.namespace} (start it with -r __ns:={self.namespace})')
+                continue
+            windows = self.collector.diag.get(fqn(self.namespace, ext), [])
+            if windows:
+                v = windows[-1]
+                mode = v.get('mode')
+                if mode and mode != want:
+                    out.append(f'{ext} runs {mode}, the bench {want} (start it {fix})')
+                ts = v.get('Ts_s')
+                if ts and abs(float(ts) - self.ts) > 1e-12:
+                    out.append(f'{ext} has Ts {ts} s, the bench {self.ts:g} s (start it with '
+                               f'-p Ts:={self.ts:g})')
+        reason = 'ahead of clock' if self.lockstep else 'stale'
+        produced = {topics.topic(k).name: WIRES[k].producer for k in WIRES
+                    if WIRES[k].producer in self.external}
+        for name, windows in sorted(self.collector.diag.items()):
+            if not windows:
+                continue
+            for key, value in windows[-1].items():
+                if not key.startswith('refused ') or not key.endswith(f': {reason}'):
+                    continue
+                topic = key[len('refused '):-len(f': {reason}')]
+                ext = produced.get(topic)
+                if ext is not None and int(value) >= EXTERNAL_REFUSED_MIN:
+                    other = 'real time' if self.lockstep else 'lockstep'
+                    text = (f'{topic} from {ext} is stamped as {other} stamps it ({value} '
+                            f'refused by {name}: {reason}); the bench runs {want} (start it '
+                            f'{fix})')
+                    if text not in out:
+                        out.append(text)
+        return list(dict.fromkeys(out))
+
     def _refuse_clashes(self) -> None:
         found = self.clashes()
         if found:
             raise RuntimeError(f'another graph in ROS domain {os.environ.get("ROS_DOMAIN_ID")} '
                                f'uses this one\'s names: {"; ".join(found)} (choose another '
                                '--domain-id or --namespace)')
+
+    def _external_mistakes_now(self) -> List[str]:
+        """:meth:`external_mistakes`, at most every half second, marked for :meth:`run`."""
+        now = time.monotonic()
+        if not self.external or now - self._mistakes_checked < 0.5:
+            return []
+        self._mistakes_checked = now
+        return [EXTERNAL_MARK + m for m in self.external_mistakes()]
 
     def block_failures(self) -> List[str]:
         """
@@ -509,7 +589,7 @@ class Graph:
             last[1] = now
             self.logs.update()
             dead[:] = self._dead()
-            failed[:] = self.block_failures()
+            failed[:] = self.block_failures() + self._external_mistakes_now()
             if dead or failed:
                 return True
             got = self._progress()
@@ -525,6 +605,10 @@ class Graph:
             self.processes.stop(DEAD_STOP_GRACE_S)
             raise RuntimeError(f'a bench process died during the run: {"; ".join(dead)}')
         failed = failed or self.block_failures()
+        mistakes = [f for f in failed if f.startswith(EXTERNAL_MARK)]
+        if mistakes:
+            raise RuntimeError('an external node does not fit the bench: ' + '; '.join(
+                f[len(EXTERNAL_MARK):] for f in mistakes))
         if failed:
             raise RuntimeError('a block class raised, its node is in its safe state: '
                                + '; '.join(failed))
