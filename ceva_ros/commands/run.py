@@ -230,9 +230,14 @@ def run(args) -> int:
     settle = args.settle if args.settle is not None else args.cycles // 3
     from ceva_ros.nodes import paramcheck
     from ceva_ros.nodes.registry import parse_layout
+    try:
+        layout = parse_layout(args.groups, args.external)
+    except ValueError as exc:
+        print(f'ceva-bench run: --groups {args.groups}: {exc}', file=sys.stderr)
+        return 2
     try:  # the node parameters against the nodes' specs, before anything starts
         params = user_params(args)
-        bench_nodes = [n for g in parse_layout(args.groups, args.external) for n in g]
+        bench_nodes = [n for g in layout for n in g]
         external = [n for n in args.external if n in params and n != '*']
         if external:
             raise paramcheck.ParamsRefused(
@@ -257,11 +262,6 @@ def run(args) -> int:
     os.environ['ROS_DOMAIN_ID'] = str(domain)
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     groups = args.groups
-    try:
-        layout = parse_layout(groups, args.external)
-    except ValueError as exc:
-        print(f'ceva-bench run: --groups {groups}: {exc}', file=sys.stderr)
-        return 2
     if args.faults:
         from ceva_ros.core.faults import load_faults
         try:

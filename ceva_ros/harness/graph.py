@@ -37,6 +37,8 @@ CLASH_FINAL_S = 1.0
 DEAD_STOP_GRACE_S = 2.0
 
 
+#: How long a run waits after its last sample for every group's last record.
+FINAL_RECORD_S = 3.0
 #: Refusals of an external node's wire for the other time mode's reason that name it.
 EXTERNAL_REFUSED_MIN = 50
 EXTERNAL_MARK = 'external: '
@@ -634,6 +636,13 @@ class Graph:
         self.samples_run = n
         self.wall_s = time.monotonic() - t0
         self._phase(f'ran {n} samples in {self.wall_s:.2f} s')
+        # every group's last record (a group that has run its samples writes it at once; one
+        # that ran ahead of the others may come after their last stamps)
+        recorded = procs if self.params['*'].get('sample_log_dir', True) else 0
+        if recorded and len(self.logs.done) < recorded:
+            from ceva_ros.ros.timesource import spin_until
+            spin_until(self.executor, lambda: self.logs.update() >= 0 and
+                       len(self.logs.done) >= recorded, FINAL_RECORD_S)
         # every node's last diagnostics window, from its group's last record (or, for a group
         # that wrote none: a process restarted to run until stopped, one more period)
         finals = list(self.logs.done.values())
@@ -732,9 +741,27 @@ class Graph:
         run = {'mode': self.mode, 'layout': self.layout_name, 'namespace': self.namespace,
                'groups': [list(g) for g in self.layout], 'external': sorted(self.external),
                'samples': self.samples_run, 'wall_s': self.wall_s}
-        return _report.report(self.scenario, self.reference,
-                              _report.cycles(tr, self.reference, self.ts), tr, self.timing(),
-                              settle, run)
+        cyc = _report.cycles(tr, self.reference, self.ts)
+        _report.mark_gaps(cyc, self.gaps(), self.ts)
+        return _report.report(self.scenario, self.reference, cyc, tr, self.timing(), settle,
+                              run)
+
+    def gaps(self) -> Dict[str, List[int]]:
+        """
+        Return the run's gaps: late cross-process inputs and skipped samples, by sample.
+
+        ``'<node> <topic>'`` -> the samples (from the run's first) at which that input was
+        late; ``'skipped'`` -> the samples a group's clock skipped.
+        """
+        k0 = self.k0 or 0
+        out: Dict[str, List[int]] = {}
+        logs = [self.logs.gaps]
+        if self.group is not None and self.group.sample_log is not None:
+            logs.append(self.group.sample_log.gaps)
+        for gaps in logs:
+            for label, ks in gaps.items():
+                out.setdefault(label, []).extend(k - k0 for k in ks)
+        return out
 
 
 def run_graph(scenario: Scenario, mode: str = 'lockstep', groups='one', record=None,

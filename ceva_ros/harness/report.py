@@ -139,6 +139,22 @@ def cycles(tr: Dict[str, Any], reference, ts: float) -> List[Dict[str, Any]]:
     return evaluate_cycles(tr['rows'], tr['events'], reference, ts)
 
 
+def mark_gaps(cyc: List[Dict[str, Any]], gaps: Dict[str, List[int]], ts: float) -> None:
+    """
+    Mark each cycle with the late or skipped samples that fell in it (``late_inputs``).
+
+    A cycle spans the samples from its issued rising edge to the next cycle's (the last: to
+    the end); ``late_inputs`` counts the cross-process inputs that were late at a sample of
+    it, and skipped samples (0: every input of the cycle was on time, as in lockstep).
+    """
+    starts = [int(round(c['command_open_s'] / ts)) for c in cyc]
+    marks = sorted(k for ks in gaps.values() for k in ks)
+    for i, c in enumerate(cyc):
+        lo = starts[i]
+        hi = starts[i + 1] if i + 1 < len(starts) else math.inf
+        c['late_inputs'] = sum(1 for k in marks if lo <= k < hi)
+
+
 def timing(diag: Dict[str, List[Dict[str, str]]]) -> Dict[str, Dict[str, Any]]:
     """Per node: achieved rate, late ticks, skipped and late samples, p99 (from /diagnostics)."""
     out = {}
@@ -168,7 +184,7 @@ def report(scenario, reference, cyc: List[Dict[str, Any]], tr: Dict[str, Any],
            tim: Dict[str, Dict[str, Any]], settle: int, run: Dict[str, Any]) -> Dict[str, Any]:
     """Return the JSON report of ``ceva-bench run`` (``run``: mode, layout, samples...)."""
     keys = ('opening_error_ms', 'closing_error_ms', 'opening_elapsed_ms',
-            'closing_elapsed_ms', 'K', 'b_hat', 'landing_velocity_mps')
+            'closing_elapsed_ms', 'K', 'b_hat', 'landing_velocity_mps', 'late_inputs')
     summary = summarize(cyc, settle)
     late = {f'{node} {topic}': n for node, t in tim.items()
             for topic, n in t['late_by_input'].items() if n}
@@ -181,6 +197,8 @@ def report(scenario, reference, cyc: List[Dict[str, Any]], tr: Dict[str, Any],
         'late_samples_by_input': late,
         'skipped_samples': max((t['skipped_samples'] for t in tim.values()), default=0),
     })
+    if any('late_inputs' in c for c in cyc):
+        summary['cycles_with_late_inputs'] = [c['cycle'] for c in cyc if c.get('late_inputs')]
     return {
         'scenario': scenario.to_dict() | {k: run[k] for k in ('mode', 'layout', 'namespace')
                                           if k in run},
@@ -188,8 +206,8 @@ def report(scenario, reference, cyc: List[Dict[str, Any]], tr: Dict[str, Any],
                       'closing_time_ms': reference.closing_time_s * 1e3,
                       'opening_elapsed_ms': reference.opening_elapsed_s * 1e3,
                       'closing_elapsed_ms': reference.closing_elapsed_s * 1e3},
-        'cycles': [{k: c[k] for k in keys} | {'cycle': c['cycle'], 'oil_temp_c': c['oil_temp_c']}
-                   for c in cyc],
+        'cycles': [{k: c[k] for k in keys if k in c}
+                   | {'cycle': c['cycle'], 'oil_temp_c': c['oil_temp_c']} for c in cyc],
         'summary': summary,
         'timing': tim,
     }

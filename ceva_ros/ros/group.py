@@ -106,6 +106,9 @@ class ProcessGroup:
         for node in self.nodes:
             for key, out in node.outputs.items():
                 out.record = log.output(key).append
+            for inp in node.inputs.values():
+                if not inp.local:  # (the cross-process inputs: those that can be late)
+                    inp.gap_record = log.gap(f'{node.get_name()} {inp.topic.name}').append
         for entry in self.subscriptions.values():
             if entry[2] is not None:
                 entry[3] = log.taken(entry[2]).append

@@ -40,6 +40,10 @@ class SampleLog:
         self.flush_samples = flush_samples
         self.outputs: Dict[str, list] = {}
         self.inputs: Dict[str, list] = {}
+        #: ``'<node> <topic>'`` (or ``'skipped'``) -> the samples at which that cross-process
+        #: input was late (its sample ``k - 1`` not there at tick ``k``), or that the group's
+        #: clock skipped
+        self.gaps: Dict[str, list] = {}
         self._sent: Dict[str, int] = {}
         self._file = None
         self._next_flush: Optional[int] = None
@@ -54,6 +58,10 @@ class SampleLog:
         """Return the list a DDS subscription of wire ``key`` appends its raw messages to."""
         return self.inputs.setdefault(key, [])
 
+    def gap(self, label: str) -> list:
+        """Return the list the samples of a gap of ``label`` are appended to (late, skipped)."""
+        return self.gaps.setdefault(label, [])
+
     def after_sample(self, k: int) -> None:
         """After sample ``k``: write a chunk when :attr:`flush_samples` have run since the last."""
         nxt = self._next_flush
@@ -64,8 +72,9 @@ class SampleLog:
             self.flush()
 
     def _pending(self) -> Dict[str, Dict[str, list]]:
-        chunk: Dict[str, Dict[str, list]] = {'outputs': {}, 'inputs': {}}
-        for kind, lists in (('outputs', self.outputs), ('inputs', self.inputs)):
+        chunk: Dict[str, Dict[str, list]] = {'outputs': {}, 'inputs': {}, 'gaps': {}}
+        for kind, lists in (('outputs', self.outputs), ('inputs', self.inputs),
+                            ('gaps', self.gaps)):
             for key, items in lists.items():
                 sent = self._sent.get((kind, key), 0)
                 if len(items) > sent:
@@ -132,6 +141,7 @@ class LogReader:
         self.directory = directory
         self.outputs: Dict[str, list] = {}
         self.inputs: Dict[str, list] = {}
+        self.gaps: Dict[str, list] = {}  # (SampleLog.gaps, of every group)
         self.meta: Dict[str, Dict[str, Any]] = {}
         self.done: Dict[str, Dict[str, Any]] = {}
         self._offsets: Dict[str, int] = {}
@@ -172,7 +182,8 @@ class LogReader:
 
     def _take(self, fname: str, chunk: Dict[str, Any]) -> None:
         self.names[fname] = chunk.get('name', fname)
-        for kind, into in (('outputs', self.outputs), ('inputs', self.inputs)):
+        for kind, into in (('outputs', self.outputs), ('inputs', self.inputs),
+                           ('gaps', self.gaps)):
             for key, items in chunk.get(kind, {}).items():
                 into.setdefault(key, []).extend(items)
         meta = chunk.get('meta')
@@ -183,6 +194,7 @@ class LogReader:
 
     def add(self, log: SampleLog) -> None:
         """Take an in-memory log (the in-process group) as it stands."""
-        for kind, into in (('outputs', self.outputs), ('inputs', self.inputs)):
+        for kind, into in (('outputs', self.outputs), ('inputs', self.inputs),
+                           ('gaps', self.gaps)):
             for key, items in getattr(log, kind).items():
                 into.setdefault(key, []).extend(items)

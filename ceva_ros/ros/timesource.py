@@ -100,6 +100,9 @@ class SampleClock:
             self.k0 = k
         elif k > self.k + 1:
             self.skipped += k - self.k - 1
+            log = self.group.sample_log
+            if log is not None:  # (the report marks the cycles they fall in)
+                log.gap('skipped').extend(range(self.k + 1, k))
         self.k = k
         self.ticks += 1
         group = self.group

@@ -74,6 +74,8 @@ class Input:
         self.ahead_ns = 0
         self.accepted = 0
         self.late = 0
+        #: the group's sample-log list of this input's late samples (None: not recorded)
+        self.gap_record = None
         #: Cross-process: one-hop latencies (ns) since the last diagnostics window, of the run.
         self.latency_ns: list = []
         self.latency_hist = Histogram()
@@ -260,6 +262,8 @@ class Input:
                 self._arrived.append(self.value_sample)
         if self._taken is not None and self._taken != want and not self.local:
             self.late += 1
+            if self.gap_record is not None:
+                self.gap_record(k)
         if monitor is not None:
             self._watch(k)
 
