@@ -30,6 +30,7 @@ SUBCOMMAND_MODULES = (
     'ceva_ros.commands.export',
     'ceva_ros.commands.experiment',
     'ceva_ros.commands.status',
+    'ceva_ros.commands.param',
 )
 
 #: Exit status of a usage error (argparse's), of a failure, and of an interrupted command.
