@@ -58,3 +58,26 @@ def test_own_controller_as_an_external_process_in_lockstep(script):
                external={'timing_controller': cmd}) as g:
         g.run()
         _check(g.cycles(), open_loop)
+
+
+def test_the_example_never_chatters_when_its_schedule_samples_are_dropped(tmp_path):
+    """20 % of ecu/desired dropped on its way to the example: every pulse is one scheduled."""
+    faults = tmp_path / 'drops.yaml'
+    faults.write_text('- {fault: wire_drop, target: ecu_desired, start_s: 0.0, rate: 0.2}\n')
+    sc = Scenario(oil_temp_c=40.0, cycles=8, controller='open-loop')
+    cmd = [sys.executable, os.path.join(EXAMPLES, 'fixed_advance_controller.py')]
+    with Graph(sc, 'lockstep', 'bench', external={'timing_controller': cmd},
+               faults_file=str(faults), discovery_timeout_s=120.0) as g:
+        g.run()
+        rows = g.trace()['rows']
+    on = [r['command_v'] > 6.0 for r in rows]
+    rising = [i for i in range(1, len(on)) if on[i] and not on[i - 1]]
+    falling = [i for i in range(1, len(on)) if not on[i] and on[i - 1]]
+    advance = 4  # the example's default advance_samples
+    # every edge is a scheduled edge, advanced: the schedule's own edges (ecu_open_cmd /
+    # ecu_close_cmd, in the core's frame) as the plant's records show them
+    opens = sorted({int(r['ecu_open_cmd']) - advance for r in rows if r['ecu_open_cmd'] > 0})
+    closes = sorted({int(r['ecu_close_cmd']) - advance for r in rows if r['ecu_close_cmd'] > 0})
+    assert len(rising) >= 8 and len(falling) in (len(rising), len(rising) - 1)  # (one open)
+    assert set(rising) <= set(opens), (rising, opens)
+    assert set(falling) <= set(closes), (falling, closes)
