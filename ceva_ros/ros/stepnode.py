@@ -162,7 +162,7 @@ class StepNode(CevaNode):
         active = self.faults.active
         if active:
             for key, inp, default in self._taken:
-                if inp.fault in active:
+                if inp.fault in active or inp.mixed_until is not None:  # (lost, two writers)
                     values[key] = LOST
                 else:
                     values[key] = default if inp.value_sample is None else inp.value

@@ -94,6 +94,10 @@ class Input:
         self._flagged: set = set()
         self.subscription = None
         self.fault = f'{key}_lost'
+        #: a second writer was seen: the input is held lost up to this sample (None: one)
+        self.mixed_until: Optional[int] = None
+        self.mixed_fault = f'{key}_second_writer'
+        self.mixed_events = 0
         self.safe_state = ''
         self.codec = None
         if self.topic.layout is not None:
@@ -198,6 +202,7 @@ class Input:
         try:
             k = node.timebase.sample(ns)
             if self.sample is not None and k <= self.sample:
+                self._second_writer(k)
                 raise InputRefused('out of order')
             self._mode.on_arrival(self, ns)
             node.check_stamp(k, ns)
@@ -213,6 +218,27 @@ class Input:
             self.refuse(f'unusable ({type(exc).__name__})')
             return
         self._accept(k, value)
+
+    def _second_writer(self, k: int) -> None:
+        """
+        A message stamped ``k`` at or before the newest one: a second writer on the wire.
+
+        One writer stamps each sample once and in order; two samples with one stamp, or a
+        stamp going back, mean another process writes the wire too, and the data mixes both.
+        The input is then held lost (the consumer's safe state: the plant de-energises the
+        servo valve) until ``input_timeout_s`` has passed with one writer again; the fault
+        ``<wire>_second_writer`` is raised at ERROR and /diagnostics published at once.
+        """
+        node = self.node
+        hold = max(1, node.input_timeout_ns // node.ts_ns)
+        first = self.mixed_until is None
+        self.mixed_until = max(self.sample, k) + hold
+        self.mixed_events += 1
+        if first:
+            node.faults.set(self.mixed_fault, f'two writers on {self.topic.name} ({k} stamped '
+                            f'again at or before {self.sample}): '
+                            f'{self.safe_state or "input held lost"} until one writer again')
+            node.publish_diagnostics()
 
     def _store(self, k: int, value) -> None:
         """Buffer sample ``k``: taken at tick ``k + 1``, or as the injected wire faults say."""
@@ -255,6 +281,9 @@ class Input:
         want = k - 1
         monitor = self.monitor
         self.new = False
+        if self.mixed_until is not None and k > self.mixed_until:  # one writer again
+            self.mixed_until = None
+            self.node.faults.clear(self.mixed_fault)
         while buf and buf[0][0] <= want:
             self._taken, self.value, self.value_sample = buf.popleft()
             self.new = True
