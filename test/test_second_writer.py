@@ -1,6 +1,5 @@
 """
-A second writer on an actuating wire is found from the data and puts its consumer in its safe
-state at once.
+A second writer on an actuating wire is found from the data; its consumer goes safe at once.
 
 An intruder publishes 12 V on ``servo/command`` on the sample grid beside the running
 controller (real time, the paper's two processes). Two samples with one stamp (or a stamp

@@ -221,7 +221,7 @@ class Input:
 
     def _second_writer(self, k: int) -> None:
         """
-        A message stamped ``k`` at or before the newest one: a second writer on the wire.
+        Take a message stamped ``k`` at or before the newest one as a second writer's.
 
         One writer stamps each sample once and in order; two samples with one stamp, or a
         stamp going back, mean another process writes the wire too, and the data mixes both.
