@@ -121,6 +121,10 @@ COMBINE: Dict[str, Callable[[Optional[float], Optional[float]], Optional[float]]
 }
 
 
+#: The ``degraded`` key that says the inputs had a gap: no measurement now (not a fault).
+GAP = 'gap'
+
+
 @dataclass(frozen=True)
 class ControlMode:
     """
@@ -666,7 +670,9 @@ class TimingController:
         Advance one sample; see the class and module docstrings for the rules.
 
         ``degraded`` maps controller inputs (``open_detector``, ``close_detector``,
-        ``damping_identifier``) that a monitor flags faulty to a reason
+        ``damping_identifier``) that a monitor flags faulty to a reason, and :data:`GAP` to
+        why the inputs had a gap (lost or skipped samples: the measurements that complete now
+        are discarded, K and the advances stay, and nothing falls back)
         (:func:`ceva_ros.core.monitors.controller_degradation`); an input that was seen and is
         None (nan for ``b_hat``) again is lost. A faulty detector's measurements are
         discarded; while an input the mode needs is lost or faulty, the controller falls back
@@ -709,7 +715,8 @@ class TimingController:
             if d is not None:
                 st.open_seen = True
                 if d.count != st.open_count or d.missed != st.open_missed:
-                    self._measure(k, d, 'open', bad is not None and 'open_detector' in bad)
+                    self._measure(k, d, 'open', bad is not None and (
+                        'open_detector' in bad or GAP in bad))
                     dirty = True
         d = detector_close
         if d is not st.seen_close:
@@ -717,7 +724,8 @@ class TimingController:
             if d is not None:
                 st.close_seen = True
                 if d.count != st.close_count or d.missed != st.close_missed:
-                    self._measure(k, d, 'close', bad is not None and 'close_detector' in bad)
+                    self._measure(k, d, 'close', bad is not None and (
+                        'close_detector' in bad or GAP in bad))
                     dirty = True
         updated = False
         if ecu is None and st.last_preview_sample is not None and st.last_preview_on is not None:

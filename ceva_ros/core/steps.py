@@ -53,7 +53,7 @@ block's place in the offline bench (``Bench(scenario, steps={'timing_controller'
 import math
 from typing import Any, Callable, Dict, List, Mapping, MutableMapping, Optional, Tuple
 
-from ceva_ros.core.controller import ControllerOutput
+from ceva_ros.core.controller import ControllerOutput, GAP
 from ceva_ros.core.identifier import IdentifierOutput
 from ceva_ros.core.monitors import controller_degradation, MonitorConfig, SensorMonitor
 from ceva_ros.core.sensors import DetectorOutput
@@ -440,6 +440,9 @@ class TimingControllerStep(BlockStep):
         #: inputs the monitors make unusable now, ``{input: reason}``; and each change
         self.degraded: Dict[str, str] = {}
         self.degraded_log: List[tuple] = []
+        #: the inputs had a gap (lost, or samples skipped): no measurement up to this sample
+        self._gap_until: Optional[int] = None
+        self._last_k: Optional[int] = None
         super().__init__(values, period)
 
     def build(self) -> None:
@@ -490,13 +493,23 @@ class TimingControllerStep(BlockStep):
         d_open = inputs['open_detector_state']
         d_close = inputs['close_detector_state']
         b_hat = inputs['b_hat']
+        last_k, self._last_k = self._last_k, k
         if ecu is LOST or d_open is LOST or d_close is LOST or b_hat is LOST:
             ecu = None if ecu is LOST else ecu
             d_open = None if d_open is LOST else d_open
             d_close = None if d_close is LOST else d_close
             b_hat = math.nan if b_hat is LOST else b_hat
+            self._gap_until = k + GAP_HOLD_SAMPLES
+        elif last_k is not None and k > last_k + 1:  # samples skipped (a frozen process)
+            self._gap_until = k + GAP_HOLD_SAMPLES
+        degraded = self.degraded or None
+        if self._gap_until is not None:
+            if k <= self._gap_until:  # a gap is no measurement: K and the advances stay
+                degraded = dict(degraded or {}, **{GAP: GAP_TEXT})
+            else:
+                self._gap_until = None
         rec = self.last = outputs['controller_status'] = self._update(
-            t, period, ecu, d_open, d_close, b_hat, self.degraded or None)
+            t, period, ecu, d_open, d_close, b_hat, degraded)
         outputs['servo_command'] = rec.command_v
         return rec
 
@@ -518,6 +531,13 @@ class TimingControllerStep(BlockStep):
     def monitors(self) -> List[SensorMonitor]:
         """Return every sensor monitor the block ran, oldest first."""
         return self.retired_monitors + ([self.monitor] if self.monitor is not None else [])
+
+
+#: After a gap in the controller's inputs (an input lost, samples skipped), the measurements
+#: that complete within this many samples are not used (one engine cycle at 1000 rpm: the
+#: cycle the gap fell in yields none; K and the advances stay as they were).
+GAP_HOLD_SAMPLES = 120
+GAP_TEXT = 'a gap in the inputs (lost or skipped samples): no measurement'
 
 
 #: The built-in step of each block (the registry a bench builds its blocks from).
