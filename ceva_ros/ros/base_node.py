@@ -355,7 +355,9 @@ class CevaNode(Node):
         ``steady_ns``: when the group's sample started (every node of a group accounts the
         period of the one sample clock that drives it).
         """
-        self.mode.account_tick(self, steady_ns)
+        mode = self.mode
+        if mode.per_tick:
+            mode.account_tick(self, steady_ns)
         if self.k is not None and k > self.k + 1:
             self.skipped_samples += k - self.k - 1
         self._last_tick_steady = steady_ns
@@ -368,7 +370,8 @@ class CevaNode(Node):
             self.first_tick_steady_ns = steady_ns
         for inp in self.inputs.values():
             inp.take(k)
-        self.mode.watch_inputs(self, steady_ns)
+        if mode.per_tick:
+            mode.watch_inputs(self, steady_ns)
         t = (k - self.k_origin) * self.Ts
         injected = self.injected
         if injected is not None:

@@ -1,12 +1,14 @@
 """
-The in-process wires of a process group: one sample's messages, delivered after the sample.
+The in-process wires of a process group: one sample's messages, taken one sample later.
 
 Every node of a process group (:mod:`ceva_ros.ros.group`) publishes its 1 kHz signals of sample
-``k`` on the group's :class:`LocalBus`; the bus holds them until every node of the group has
-run sample ``k`` and then delivers them to the group's subscribers of the same resolved topic,
-in publication order. So every node's tick ``k`` uses its in-process inputs of sample
-``k - 1``: the one-sample wire of the paper's bench and of the offline bench, by construction
-and in real time too. DDS subscribers (other processes, a recorder, ``ros2 topic echo``) get
+``k`` to the group's subscribers of the same resolved topic (:class:`LocalBus`): a
+:class:`ceva_ros.ros.wires.JointOutput` puts them straight into the consumers' buffers, which
+give a tick ``k`` only what is stamped ``k - 1`` or before; other publishers queue them on the
+bus, which delivers them after every node of the group has run sample ``k``, in publication
+order. So every node's tick ``k`` uses its in-process inputs of sample ``k - 1``: the
+one-sample wire of the paper's bench and of the offline bench, by construction and in real
+time too. DDS subscribers (other processes, a recorder, ``ros2 topic echo``) get
 the same samples as serialized messages from the same publish (:class:`ceva_ros.ros.wires.
 JointOutput`).
 

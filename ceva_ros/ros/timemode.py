@@ -53,6 +53,9 @@ class TimeMode:
         """Return True when input ``inp`` gets a wire monitor without injected faults."""
         return False
 
+    #: account_tick and watch_inputs do something (False: the node skips both calls)
+    per_tick = True
+
     def account_tick(self, node, steady_ns: int) -> None:
         """Account the period of ``node``'s tick that starts at ``steady_ns``."""
 
@@ -150,6 +153,10 @@ class Lockstep(TimeMode):
     name = 'lockstep'
     lockstep = True
     sim_time = True
+    #: freshness is the sample itself: nothing to note per accepted message (on_accepted)
+    tracks_accepted = False
+    #: nothing to account per tick (account_tick, watch_inputs)
+    per_tick = False
 
     def make_clock(self, group):
         return LockstepClock(group)

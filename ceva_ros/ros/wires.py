@@ -106,6 +106,8 @@ class Input:
         #: In-process: the producing block is a member of the node's process group.
         self.local = node.group.produces(self.topic.key)
         self._mode = node.mode
+        #: the time mode keeps freshness per accepted message (real time; lockstep: not)
+        self._track_accepted = getattr(node.mode, 'tracks_accepted', True)
         #: the input decodes as the topic's canonical decoder does (takes a bus value as is)
         self._canonical = CANONICAL.get(key) is parse
         if self.local:
@@ -172,8 +174,12 @@ class Input:
         # _accept, for the in-process path (the freshness the time mode keeps, no poke)
         self.accepted += 1
         self.sample = k
-        self._store(k, value)
-        self._mode.on_accepted(self)
+        if self.wire_faults is None:
+            self.buffer.append((k, value, k))
+        else:
+            self._deliver(k, value)
+        if self._track_accepted:
+            self._mode.on_accepted(self)
 
     def _on_raw(self, data: bytes) -> None:
         """Take a raw CDR message from another process (a topic with a codec)."""
@@ -385,7 +391,6 @@ class JointOutput:
         self._dds = True
         self._ts_ns = node.timebase.ts_ns
         self._bus_subscribers = self.bus.subscribers
-        self._bus_queue = lambda bus=self.bus: bus.queue  # the bus swaps its queue per sample
         node.outputs[key] = self
 
     def __setitem__(self, name: str, value: float) -> None:
@@ -419,8 +424,9 @@ class JointOutput:
         if record is not None:
             record(payload)
         cbs = self._bus_subscribers.get(self.resolved)
-        if cbs:
-            self._bus_queue().append((cbs, k, payload, value))
+        if cbs:  # (straight into the consumers' buffers: each takes it at its tick k + 1)
+            for cb in cbs:
+                cb(k, payload, value)
         if self._count <= 0:
             self._dds = self._matched() > 0
             self._count = 50
