@@ -102,6 +102,9 @@ BLOCK_CLASS_SPEC = ParamSpec(
     'path/file.py:Class, package.module:Class or an entry point of ceva_ros.blocks '
     "(ceva_ros.core.plugins); empty: the block's own step", read_only=True)
 
+#: /diagnostics on change: at most one extra publication per this many ns of steady time.
+DIAG_ON_CHANGE_NS = 50_000_000
+
 #: Lockstep: a sample that has waited this long (s of wall time) for an input of a node is a
 #: fault of that node (``lockstep_stalled``), so that a dead producer shows in the health view.
 LOCKSTEP_STALL_S = 5.0
@@ -171,7 +174,12 @@ class CevaNode(Node):
         self._window_ticks = 0
         self._window_start = time.monotonic_ns()
         self._diag_refused = self._diag_late = 0  # counts at the last snapshot
-        self.faults = Faults(self.get_logger())
+        self.faults = Faults(self.get_logger(), on_raise=self._fault_raised)
+        #: /diagnostics on change: a new fault is published at once (at most every
+        #: DIAG_ON_CHANGE_NS; one raised sooner goes out at the first tick after that)
+        self._diag_pending = False
+        self._diag_changed_ns = 0
+        self._diag_publishing = False
         #: Conditions worth a WARN on /diagnostics that are not faults (name -> text).
         self.warnings: Dict[str, str] = {}
         self.tick_errors = 0
@@ -384,6 +392,10 @@ class CevaNode(Node):
         else:
             if 'tick' in self.faults.active:
                 self.clear_fault('tick')
+        if self._diag_pending and steady_ns - self._diag_changed_ns >= DIAG_ON_CHANGE_NS:
+            self._diag_changed_ns = steady_ns
+            self._diag_pending = False
+            self.publish_diagnostics()
 
     def on_tick_error(self, k: int, t: float, exc: Exception) -> None:
         """Sample ``k`` raised ``exc``: the ``tick`` fault names it (a subclass may do more)."""
@@ -515,8 +527,30 @@ class CevaNode(Node):
         elif not missing:
             self.clear_fault('lockstep_stalled')
 
+    def _fault_raised(self, name: str) -> None:
+        """Publish /diagnostics now: fault ``name`` was raised (or at the next tick allowed)."""
+        if self._diag_publishing or getattr(self, '_diag_pub', None) is None or \
+                not self.context.ok():
+            return
+        now = time.monotonic_ns()
+        if now - self._diag_changed_ns >= DIAG_ON_CHANGE_NS:
+            self._diag_changed_ns = now
+            self._diag_pending = False
+            self.publish_diagnostics()
+        else:
+            self._diag_pending = True
+
     def publish_diagnostics(self) -> None:
         """Publish the DiagnosticArray on /diagnostics."""
+        if self._diag_publishing:
+            return
+        self._diag_publishing = True
+        try:
+            self._publish_diagnostics()
+        finally:
+            self._diag_publishing = False
+
+    def _publish_diagnostics(self) -> None:
         try:
             self.check_clashes()  # (and the time mode's own checks: the lockstep stall)
             arr = DiagnosticArray()

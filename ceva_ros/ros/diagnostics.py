@@ -59,20 +59,25 @@ class Faults:
     a diagnostics period is still reported in the window it happened in).
     """
 
-    def __init__(self, logger=None):
+    def __init__(self, logger=None, on_raise=None):
         self.active: Dict[str, str] = {}
         self.events = 0
         self.raised: set = set()
         self._logger = logger
+        #: called with the name of a fault that becomes active (publish /diagnostics now)
+        self.on_raise = on_raise
 
     def set(self, name: str, text: str) -> None:  # noqa: A003 (the natural verb)
         """Raise (or update the text of) fault ``name``."""
-        if name not in self.active:
+        new = name not in self.active
+        if new:
             self.events += 1
             self.raised.add(name)
             if self._logger is not None:
                 self._logger.warning(f'fault {name}: {text}')
         self.active[name] = text
+        if new and self.on_raise is not None:
+            self.on_raise(name)
 
     def clear(self, name: str) -> None:
         """Clear fault ``name`` (no-op when not active)."""

@@ -116,7 +116,6 @@ class StepNode(CevaNode):
                               f'{exc} at sample {k}')
         self.set_fault(BLOCK_RAISED, f'{self.block_failure}, {self.safe_state_text()}')
         self.publish_safe(k)
-        self.publish_diagnostics()
 
     def safe_state_text(self) -> str:
         """Say what the node publishes in its safe state (a shell overrides it)."""

@@ -233,7 +233,7 @@ class Input:
         stamp going back, mean another process writes the wire too, and the data mixes both.
         The input is then held lost (the consumer's safe state: the plant de-energises the
         servo valve) until ``input_timeout_s`` has passed with one writer again; the fault
-        ``<wire>_second_writer`` is raised at ERROR and /diagnostics published at once.
+        ``<wire>_second_writer`` is raised at ERROR (/diagnostics on change: at once).
         """
         node = self.node
         hold = max(1, node.input_timeout_ns // node.ts_ns)
@@ -244,7 +244,6 @@ class Input:
             node.faults.set(self.mixed_fault, f'two writers on {self.topic.name} ({k} stamped '
                             f'again at or before {self.sample}): '
                             f'{self.safe_state or "input held lost"} until one writer again')
-            node.publish_diagnostics()
 
     def _store(self, k: int, value) -> None:
         """Buffer sample ``k``: taken at tick ``k + 1``, or as the injected wire faults say."""
