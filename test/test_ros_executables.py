@@ -9,6 +9,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 
 from ceva_ros.nodes.group import build_group
 from ceva_ros.nodes.registry import GROUP_EXECUTABLES, NODES
@@ -200,5 +201,50 @@ def test_unknown_parameter_is_reported():
         assert spin_until(ex, lambda: '/unk/ecu_timing_generator' in diag, 30.0)
         level, values = diag['/unk/ecu_timing_generator']
         assert level == DiagnosticStatus.WARN and 'no_such_parameter' in values['warnings']
+    finally:
+        stop(p, ex, node, ctx)
+
+
+def test_an_undeclared_parameter_is_named_with_its_node(tmp_path):
+    """At start-up (``-p``, a params file) it is reported, at run time refused: both name it."""
+    params = tmp_path / 'unknown.yaml'
+    params.write_text('/undecl/plant_emulator:\n  ros__parameters:\n    plant_typo: 2.0\n')
+    p = subprocess.Popen(
+        [sys.executable, '-m', 'ceva_ros.nodes.group', 'plant_emulator,open_detector',
+         '--ros-args', '-r', '__ns:=/undecl', '-p', 'plant_emulator.nope:=1',
+         '--params-file', str(params)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    lines = []
+    threading.Thread(target=lambda: lines.extend(p.stderr), daemon=True).start()
+
+    def warnings():  # (Fast DDS may say something of its own first)
+        return [line.strip() for line in lines if line.startswith('group: warning:')]
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    ex = EventsExecutor(context=ctx)
+    node = Node('setter', context=ctx)
+    ex.add_node(node)
+    try:
+        assert spin_until(ex, lambda: warnings() or p.poll() is not None, 60.0)
+        assert p.poll() is None and len(warnings()) == 1, ''.join(lines)
+        assert warnings()[0] == (
+            'group: warning: no node of this process declares plant_emulator.nope (given to '
+            '/undecl/plant_emulator, /undecl/open_detector); plant_typo (given to '
+            '/undecl/plant_emulator)'), warnings()
+        from rcl_interfaces.msg import Parameter as ParameterMsg, ParameterType, ParameterValue
+        from rcl_interfaces.srv import SetParameters
+        client = node.create_client(SetParameters, '/undecl/plant_emulator/set_parameters')
+        assert spin_until(ex, lambda: client.service_is_ready() or p.poll() is not None, 30.0)
+        assert p.poll() is None
+        value = ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=1)
+        future = client.call_async(SetParameters.Request(
+            parameters=[ParameterMsg(name='nope', value=value)]))
+        assert spin_until(ex, future.done, 30.0)
+        result = future.result().results[0]
+        assert not result.successful
+        assert result.reason == '/undecl/plant_emulator: parameter nope is not declared by ' \
+            'this node', result.reason
+        p.send_signal(signal.SIGTERM)
+        assert p.wait(timeout=10) == 0
     finally:
         stop(p, ex, node, ctx)

@@ -93,3 +93,34 @@ def test_group_parameters_refused_and_members_must_agree(context):
     finally:
         for n in group.nodes:
             n.destroy_node()
+
+
+def test_an_undeclared_parameter_is_named_with_its_node(context):
+    from ceva_ros.ros.runner import unknown_parameters, unknown_parameters_text
+    from rclpy.exceptions import ParameterNotDeclaredException
+    node = PlantEmulatorNode(context=context, namespace='/und', parameter_overrides=[
+        Parameter('nope', value=1), Parameter('oil_temp_c', value=-3.0)])
+    try:
+        assert node.params['oil_temp_c'] == -3.0 and not node.has_parameter('nope')
+        assert unknown_parameters_text([node], unknown_parameters([node])) == \
+            'no node of this process declares nope (given to /und/plant_emulator)'
+        with pytest.raises(ParameterNotDeclaredException) as exc:
+            node.set_parameters([Parameter('nope', value=2)])
+        assert str(exc.value) == '/und/plant_emulator: parameter nope is not declared by this node'
+        with pytest.raises(ParameterNotDeclaredException) as exc:
+            node.set_parameters_atomically([Parameter('oil_temp_c', value=1.0),
+                                            Parameter('nope', value=2), Parameter('nix', value=3)])
+        assert str(exc.value) == \
+            '/und/plant_emulator: parameters nope, nix are not declared by this node'
+        assert node.params['oil_temp_c'] == -3.0  # all or nothing: nothing changed
+        assert node.set_parameters([Parameter('oil_temp_c', value=10.0)])[0].successful
+    finally:
+        node.destroy_node()
+
+
+def test_the_in_process_graph_refuses_an_undeclared_parameter_naming_it_and_the_node():
+    from ceva_ros.core.bench import Scenario
+    from ceva_ros.harness import Graph
+    with pytest.raises(ValueError) as exc:
+        Graph(Scenario(cycles=1), 'lockstep', 'one', params={'plant_emulator': {'nope': 1}})
+    assert str(exc.value) == 'parameter plant_emulator.nope: not declared by plant_emulator'

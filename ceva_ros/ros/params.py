@@ -6,6 +6,9 @@ the SI unit and range, ``FloatingPointRange`` / ``IntegerRange``, ``read_only``)
 :class:`SpecParameters` declares a node's specs, refuses an out-of-range value at start-up with a
 ``ValueError`` naming the parameter and its range, and refuses one at run time through
 ``add_on_set_parameters_callback`` (the SetParameters service answers with the same message).
+A run-time change of a parameter the node does not declare is refused with
+:class:`UndeclaredParameters`, naming the node and the parameters (rclpy's own refusal names
+none of them).
 """
 
 from typing import Any, Callable, Dict, Iterable, Optional, Set
@@ -13,7 +16,8 @@ from typing import Any, Callable, Dict, Iterable, Optional, Set
 from ceva_ros.core.paramspec import ParamSpec, spec_table
 from rcl_interfaces.msg import (
     FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult)
-from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.exceptions import (
+    InvalidParameterTypeException, InvalidParameterValueException, ParameterNotDeclaredException)
 
 _TYPES = {
     bool: ParameterType.PARAMETER_BOOL,
@@ -22,6 +26,24 @@ _TYPES = {
     str: ParameterType.PARAMETER_STRING,
     list: ParameterType.PARAMETER_DOUBLE_ARRAY,
 }
+
+
+class UndeclaredParameters(ParameterNotDeclaredException):
+    """
+    A change of parameters that a node does not declare, refused naming the node and them.
+
+    A ``ParameterNotDeclaredException`` (what ``set_parameters`` raises and the SetParameters
+    service answers with as its reason), whose text is
+    ``/ns/node: parameter nope is not declared by this node``.
+    """
+
+    def __init__(self, node_name: str, names: Iterable[str]):
+        self.node_name = node_name
+        self.names = list(names)
+        one = len(self.names) == 1
+        Exception.__init__(
+            self, f'{node_name}: parameter{"" if one else "s"} {", ".join(self.names)} '
+            f'{"is" if one else "are"} not declared by this node')
 
 
 def range_text(spec: ParamSpec) -> str:
@@ -140,6 +162,10 @@ class SpecParameters:
                     overrides[name] = self._coerce(overrides[name])
 
     def _coerce_callback(self, parameters):
+        """Before a change: refuse undeclared names (naming them), coerce integers to floats."""
+        unknown = [p.name for p in parameters if not self.node.has_parameter(p.name)]
+        if unknown and not getattr(self.node, '_allow_undeclared_parameters', False):
+            raise UndeclaredParameters(self.node.get_fully_qualified_name(), unknown)
         return [self._coerce(p) for p in parameters]
 
     def _check_callback(self, parameters) -> SetParametersResult:

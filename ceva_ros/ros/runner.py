@@ -97,6 +97,22 @@ def unknown_parameters(nodes) -> List[str]:
     return sorted(given - declared)
 
 
+def unknown_parameters_text(nodes, unknown: List[str]) -> str:
+    """
+    Say which parameter overrides no node of the process declares, and which nodes got them.
+
+    ``no node of this process declares nope (given to /ceva/plant_emulator)``: an override of
+    ``-p NAME:=`` or in a ``/**`` section reaches every node of the process, one in a section
+    keyed by a node only that node.
+    """
+    parts = []
+    for name in unknown:
+        to = [n.get_fully_qualified_name() for n in nodes
+              if name in (getattr(n, '_parameter_overrides', {}) or {})]
+        parts.append(f'{name} (given to {", ".join(to)})' if to else name)
+    return f'no node of this process declares {"; ".join(parts)}'
+
+
 def _groups_of(made) -> list:
     """Return the process groups behind what a node factory returned (group, node or list)."""
     items = list(made) if isinstance(made, (list, tuple)) else [made]
@@ -162,7 +178,7 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
                     g.sample_log.flush_samples = g.host.params['sample_log_flush_samples']
             unknown = unknown_parameters(nodes)
             if unknown:  # reported, not fatal: a shared params file may hold more
-                text = f'no node of this process declares {", ".join(unknown)}'
+                text = unknown_parameters_text(nodes, unknown)
                 for n in nodes:
                     if hasattr(n, 'warnings'):
                         n.warnings['unknown_parameters'] = text
