@@ -34,6 +34,8 @@
     sample_log_dir: ''
     # group: the sample log of a process group writes a chunk to its file every this many samples (fewer: a reader, such as a live view, sees the samples sooner, at about 50 us of the loop per chunk) [samples], [1, 100000] samples, read-only
     sample_log_flush_samples: 250
+    # end the node's process (as on SIGINT) when the bench run it belongs to ends (bench/end, published by ceva-bench run and the harness); false: run on [1], true or false, read-only
+    stop_at_run_end: true
     # a tick whose period exceeds Ts by more than this counts as late [s], [0, 1] s
     late_tick_margin_s: 0.001
     # a user's block class that takes this block's place: path/file.py:Class, package.module:Class or an entry point of ceva_ros.blocks (ceva_ros.core.plugins); empty: the block's own step [1], any text, read-only

@@ -81,3 +81,16 @@ def test_the_example_never_chatters_when_its_schedule_samples_are_dropped(tmp_pa
     assert len(rising) >= 8 and len(falling) in (len(rising), len(rising) - 1)  # (one open)
     assert set(rising) <= set(opens), (rising, opens)
     assert set(falling) <= set(closes), (falling, closes)
+
+
+def test_the_example_stops_with_the_run():
+    """bench/end: the example (an external process) ends by itself when the run ends."""
+    sc = Scenario(oil_temp_c=40.0, cycles=3, controller='open-loop')
+    cmd = [sys.executable, os.path.join(EXAMPLES, 'fixed_advance_controller.py')]
+    with Graph(sc, 'lockstep', 'bench', external={'timing_controller': cmd},
+               discovery_timeout_s=120.0) as g:
+        g.run()
+        user = g.processes.process('timing_controller')
+        assert user is not None and user.poll() is None  # it runs on after its samples
+        g._say_run_end()  # (what stop() does first: the processes are not stopped yet)
+        assert user.poll() == 0  # ended by itself, cleanly

@@ -37,6 +37,8 @@ CLASH_FINAL_S = 1.0
 DEAD_STOP_GRACE_S = 2.0
 
 
+#: How long the harness gives external processes to end on ``bench/end`` before stopping them.
+RUN_END_WAIT_S = 3.0
 #: How long a run waits after its last sample for every group's last record.
 FINAL_RECORD_S = 3.0
 #: Refusals of an external node's wire for the other time mode's reason that name it.
@@ -279,6 +281,32 @@ class Graph:
         for name, cmd in self.external.items():
             if cmd is not None:
                 self.processes.start_external(name, cmd, run_yaml, self.namespace)
+
+    def _say_run_end(self) -> None:
+        """
+        Publish ``bench/end`` (the run's last sample) and give the external nodes a moment.
+
+        A node with ``stop_at_run_end`` (every bench node and the examples, by default) ends
+        its process on it, as on SIGINT; an external process the harness started gets up to
+        ``RUN_END_WAIT_S`` to end by itself before it is stopped.
+        """
+        if self.collector is None or self.context is None or not self.context.ok():
+            return
+        from std_msgs.msg import UInt64
+        t = topics.topic('run_end')
+        try:
+            pub = self.collector.create_publisher(
+                t.msg_type, f'{self.namespace.rstrip("/")}/{t.name}', t.pub_qos)
+            last = (self.k0 or 0) + max(self.samples_run - 1, 0)
+            pub.publish(UInt64(data=max(int(last), 0)))
+        except Exception:  # pragma: no cover - the end of a run never fails on this
+            return
+        if self.processes is None or not self.external:
+            return
+        from ceva_ros.ros.timesource import spin_until
+        started = [p for label, p in self.processes.procs if label in self.external]
+        spin_until(self.executor, lambda: all(p.poll() is not None for p in started),
+                   RUN_END_WAIT_S)
 
     def _dead(self) -> List[str]:
         return self.processes.dead() if self.processes is not None else []
@@ -523,8 +551,9 @@ class Graph:
                                    extra=('--params-file', again))
 
     def stop(self) -> None:
-        """Stop every process and node."""
+        """Say the run ended (``bench/end``: external nodes stop with it), stop everything."""
         import rclpy
+        self._say_run_end()
         if self.processes is not None:
             self._phase('stopping the processes')
             self.processes.stop()

@@ -16,6 +16,7 @@ own executable runs). The jobs around the node are split by module: the sample t
 (:mod:`ceva_ros.ros.diagnostics`) and the process runner (:mod:`ceva_ros.ros.runner`).
 """
 
+import signal
 import time
 from typing import Any, Callable, Dict, Iterable, List, Optional
 
@@ -91,6 +92,9 @@ BASE_SPECS = (
               'group writes a chunk to its file every this many samples (fewer: a reader, such '
               'as a live view, sees the samples sooner, at about 50 us of the loop per chunk)',
               low=1, high=100_000, read_only=True),
+    ParamSpec('stop_at_run_end', True, '1', "end the node's process (as on SIGINT) when "
+              'the bench run it belongs to ends (bench/end, published by ceva-bench run and '
+              'the harness); false: run on', read_only=True),
     ParamSpec('late_tick_margin_s', 1e-3, 's', 'a tick whose period exceeds Ts by more than '
               'this counts as late', low=0.0, high=1.0),
 )
@@ -190,6 +194,9 @@ class CevaNode(Node):
         self.injected: Optional[NodeFaults] = None  # built at start(), once the inputs are
         self._started = False
         self._stall_k, self._stall_since = None, 0
+        if self.params['stop_at_run_end']:  # the run's end ends the process (its runner)
+            t = topics.topic('run_end')
+            self.create_subscription(t.msg_type, t.name, self._on_run_end, t.sub_qos())
         self._diag_pub = self.create_publisher(
             DiagnosticArray, topics.topic('diagnostics').name, topics.DIAGNOSTICS_QOS)
         self._diag_timer = self.create_timer(
@@ -526,6 +533,23 @@ class CevaNode(Node):
             self.set_fault('lockstep_stalled', text)
         elif not missing:
             self.clear_fault('lockstep_stalled')
+
+    def _on_run_end(self, msg) -> None:
+        """
+        ``bench/end``: the run is over; stop this process as SIGINT does (once).
+
+        Only a process whose SIGINT handler is its own (the process runner's: ``ros2 run``,
+        the group executables, the examples) is stopped; in a Python process that keeps
+        Python's default handler (a harness, a test) SIGINT would be a KeyboardInterrupt.
+        """
+        if getattr(self, '_run_ended', False):
+            return
+        self._run_ended = True
+        handler = signal.getsignal(signal.SIGINT)
+        if handler in (signal.default_int_handler, signal.SIG_DFL, signal.SIG_IGN, None):
+            return
+        self.get_logger().info(f'the run ended at sample {msg.data}: stopping')
+        signal.raise_signal(signal.SIGINT)
 
     def _fault_raised(self, name: str) -> None:
         """Publish /diagnostics now: fault ``name`` was raised (or at the next tick allowed)."""

@@ -24,6 +24,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState, TimeReference
+from std_msgs.msg import UInt64
 
 # --- QoS ---------------------------------------------------------------------------------------
 #: Depth of the 1 kHz signals: 100 samples (0.1 s) so a burst never drops a sample.
@@ -319,6 +320,12 @@ _TOPICS = (
           'what it does, hardware_id = the node applying it, values = kind, target, start_s, '
           'duration_s and its parameters); empty when none is',
           "the bench operator's fault log (ceva_ros.ros.faults)"),
+    Topic('run_end', 'bench/end', UInt64, 'once, when a run ends', 'faults',
+          'the harness (ceva-bench run, Graph.run)',
+          ('every bench node (stop_at_run_end)', 'external nodes'),
+          "the run's last sample: the run is over; a node with stop_at_run_end ends its "
+          'process (as on SIGINT); a plain rclpy node may subscribe and stop',
+          'none (the end of a test run)'),
     Topic('clock', '/clock', Clock, 'per lockstep sample', 'clock',
           'the lockstep group hosting the plant emulator', ('every node (use_sim_time)',),
           'simulated time k * Ts', 'none (simulation only)'),
