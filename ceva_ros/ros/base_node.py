@@ -179,8 +179,8 @@ class CevaNode(Node):
         self._window_start = time.monotonic_ns()
         self._diag_refused = self._diag_late = 0  # counts at the last snapshot
         self.faults = Faults(self.get_logger(), on_raise=self._fault_raised)
-        #: /diagnostics on change: a new fault is published at once (at most every
-        #: DIAG_ON_CHANGE_NS; one raised sooner goes out at the first tick after that)
+        #: /diagnostics on change: a new fault is published at the end of the tick (at most
+        #: every DIAG_ON_CHANGE_NS; one raised sooner goes out at the first tick after that)
         self._diag_pending = False
         self._diag_changed_ns = 0
         self._diag_publishing = False
@@ -552,17 +552,13 @@ class CevaNode(Node):
         signal.raise_signal(signal.SIGINT)
 
     def _fault_raised(self, name: str) -> None:
-        """Publish /diagnostics now: fault ``name`` was raised (or at the next tick allowed)."""
-        if self._diag_publishing or getattr(self, '_diag_pub', None) is None or \
-                not self.context.ok():
-            return
-        now = time.monotonic_ns()
-        if now - self._diag_changed_ns >= DIAG_ON_CHANGE_NS:
-            self._diag_changed_ns = now
-            self._diag_pending = False
-            self.publish_diagnostics()
-        else:
-            self._diag_pending = True
+        """
+        Fault ``name`` was raised: /diagnostics goes out at the end of the node's tick.
+
+        (At the end of the sample, so that the status shows what the node did about it, e.g.
+        the plant de-energised; at most every ``DIAG_ON_CHANGE_NS``.)
+        """
+        self._diag_pending = True
 
     def publish_diagnostics(self) -> None:
         """Publish the DiagnosticArray on /diagnostics."""

@@ -232,7 +232,9 @@ class Input:
         One writer stamps each sample once and in order; two samples with one stamp, or a
         stamp going back, mean another process writes the wire too, and the data mixes both.
         The input is then held lost (the consumer's safe state: the plant de-energises the
-        servo valve) until ``input_timeout_s`` has passed with one writer again; the fault
+        servo valve) until ``input_timeout_s`` has passed without a mixed sample and the graph
+        shows one publisher of the topic again (a writer that pauses does not get a sample
+        through when it resumes); the fault
         ``<wire>_second_writer`` is raised at ERROR (/diagnostics on change: at once).
         """
         node = self.node
@@ -286,9 +288,13 @@ class Input:
         want = k - 1
         monitor = self.monitor
         self.new = False
-        if self.mixed_until is not None and k > self.mixed_until:  # one writer again
-            self.mixed_until = None
-            self.node.faults.clear(self.mixed_fault)
+        if self.mixed_until is not None and k > self.mixed_until:
+            node = self.node
+            if node.count_publishers(self.resolved) > 1:  # the other writer is still there
+                self.mixed_until = k + max(1, node.input_timeout_ns // node.ts_ns)
+            else:  # one writer again
+                self.mixed_until = None
+                node.faults.clear(self.mixed_fault)
         while buf and buf[0][0] <= want:
             self._taken, self.value, self.value_sample = buf.popleft()
             self.new = True
