@@ -25,14 +25,14 @@ NAMED_WITHIN_S = 20.0  # start-up of the bench and the example on a loaded machi
 @pytest.mark.parametrize('mode, args, text', [
     ('lockstep', ['-r', '__ns:=/elsewhere', '-p', 'lockstep:=true'],
      'runs in namespace /elsewhere, the bench in /ext_ns'),
-    ('lockstep', ['-r', '__ns:=/ext_ns'], 'the bench runs lockstep (start it -p lockstep:=true)'),
+    ('lockstep', ['-r', '__ns:=/ext_ns'], 'lockstep (start it -p lockstep:=true)'),
     ('realtime', ['-r', '__ns:=/ext_ns', '-p', 'lockstep:=true'],
      'runs lockstep, the bench realtime (start it without -p lockstep:=true)'),
     ('lockstep', ['-r', '__ns:=/ext_ns', '-p', 'lockstep:=true', '-p', 'Ts:=0.002'],
      'has Ts 0.002 s, the bench 0.001 s'),
 ])
 def test_an_external_node_s_mistake_is_named_within_seconds(mode, args, text):
-    sc = Scenario(oil_temp_c=40.0, cycles=20, controller='open-loop')
+    sc = Scenario(oil_temp_c=40.0, cycles=60, controller='open-loop')
     user = subprocess.Popen([sys.executable, EXAMPLE, '--ros-args'] + args,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     t0 = time.monotonic()

@@ -636,6 +636,8 @@ class Graph:
             self.processes.stop(DEAD_STOP_GRACE_S)
             raise RuntimeError(f'a bench process died during the run: {"; ".join(dead)}')
         failed = failed or self.block_failures()
+        if ok and self.external and not failed:  # (a short run: what the graph says by now)
+            failed = [EXTERNAL_MARK + m for m in self.external_mistakes()]
         mistakes = [f for f in failed if f.startswith(EXTERNAL_MARK)]
         if mistakes:
             raise RuntimeError('an external node does not fit the bench: ' + '; '.join(
