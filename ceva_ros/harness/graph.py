@@ -548,7 +548,7 @@ class Graph:
         clean_shared_memory()  # the dead process's ports and segments
         self.processes.start_group(g, self.processes.run_yaml, self.namespace,
                                    self.prefixes.get(group_name(g), ()),
-                                   extra=('--params-file', again))
+                                   extra=('--params-file', again), duplicate_check=True)
 
     def stop(self) -> None:
         """Say the run ended (``bench/end``: external nodes stop with it), stop everything."""

@@ -117,8 +117,15 @@ class Processes:
         return path
 
     def start_group(self, names: Sequence[str], run_yaml: str, namespace: str,
-                    prefix: Sequence[str] = (), extra: Sequence[str] = ()) -> None:
-        """Start one process group (the nodes' own params files, then the run's, ``extra``)."""
+                    prefix: Sequence[str] = (), extra: Sequence[str] = (),
+                    duplicate_check: bool = False) -> None:
+        """
+        Start one process group (the nodes' own params files, then the run's, ``extra``).
+
+        The run's namespace is fresh, so the group's probe for a running duplicate of its nodes
+        (:mod:`ceva_ros.ros.duplicates`, up to 1.5 s at start) is skipped unless
+        ``duplicate_check`` (a restart: a dead predecessor does not count, a live one refuses).
+        """
         cmd = list(prefix) + [sys.executable, '-m', 'ceva_ros.nodes.group', ','.join(names),
                               '--ros-args']
         cfg = config_dir()
@@ -127,7 +134,8 @@ class Processes:
         cmd += ['--params-file', run_yaml, '-r', f'__ns:={namespace}', *extra]
         exe = group_name(names)  # (hardware, microautobox: the paper's two sides)
         self.start(','.join(names), cmd, f'process group {",".join(names)}' +
-                   (f' ({exe})' if exe in GROUP_EXECUTABLES and len(names) > 1 else ''))
+                   (f' ({exe})' if exe in GROUP_EXECUTABLES and len(names) > 1 else ''),
+                   env=None if duplicate_check else {'CEVA_DUPLICATE_CHECK_S': '0'})
 
     def process(self, label: str):
         """Return the running process started as ``label`` (a group's ``a,b,c``, an external)."""
@@ -143,18 +151,21 @@ class Processes:
                                '-r', f'__ns:={namespace}']
         self.start(name, cmd, f'external node {name}')
 
-    def start(self, label: str, cmd: List[str], title: Optional[str] = None) -> None:
+    def start(self, label: str, cmd: List[str], title: Optional[str] = None,
+              env: Optional[dict] = None) -> None:
         """
         Start one process (its stderr goes to a file: a pipe nobody reads would fill).
 
         ``title`` names the process in what :meth:`dead` says (default: ``label``). The process
-        is tied to this one (:func:`ceva_ros.ros.parentwatch.child_env`).
+        is tied to this one (:func:`ceva_ros.ros.parentwatch.child_env`); ``env`` adds to its
+        environment.
         """
         self.log(f'start {label}')
         n = len(self.procs)
         err = open(os.path.join(self._dir.name, f'{n}.stderr'), 'w')
         try:
-            p = subprocess.Popen(cmd, env=child_env(self.env), stdout=subprocess.DEVNULL,
+            p = subprocess.Popen(cmd, env=child_env(dict(self.env or os.environ, **(env or {}))),
+                                 stdout=subprocess.DEVNULL,
                                  stderr=err)
         finally:
             err.close()

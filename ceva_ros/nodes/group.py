@@ -69,6 +69,7 @@ def build_group(context, names: Iterable[str], namespace: Optional[str] = None,
 def _factory(names):
     def make(context):
         return build_group(context, names)
+    make.node_names = names  # (the runner probes the graph for them before building them)
     return make
 
 

@@ -7,7 +7,8 @@ SIGTERM and tears everything down; a process started by the harness also stops s
 process that started it dies (:mod:`ceva_ros.ros.parentwatch`). LOCALHOST discovery unless the
 user set otherwise. A user's mistake (a bad parameter value, a missing or malformed params
 file, an invalid namespace or node name) ends the process with status 2 and one line naming it,
-never a traceback.
+never a traceback. A node of the process's name and namespace that runs already in another
+process ends it with status 3 before it builds its nodes (:mod:`ceva_ros.ros.duplicates`).
 """
 
 import gc
@@ -16,11 +17,15 @@ import signal
 import sys
 from typing import Any, Callable, List, Optional
 
+from ceva_ros.ros import duplicates
 from ceva_ros.ros.group import ProcessGroup
 from ceva_ros.ros.parentwatch import tie_to_parent
 
 import rclpy
 from rclpy.signals import SignalHandlerOptions
+
+
+DUPLICATE_EXIT = 3  # a node of this process's name and namespace runs already
 
 
 def tune_gc() -> None:
@@ -154,6 +159,16 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
     except Exception as exc:  # a malformed --ros-args / params file
         print(f'{prog}: error: ROS arguments refused: {_one_line(exc)}', file=sys.stderr)
         return 2
+    running = {}
+    budget = duplicates.check_budget_s()
+    if budget > 0:  # before any node of this process exists (nothing for the others to see)
+        names = getattr(node_factory, 'node_names', None)
+        expected = duplicates.expected_names(names, argv) if names else None
+        running = duplicates.find_running(context, expected, budget)
+        if running and expected is not None:  # (else: checked against the nodes once built)
+            print(duplicates.refusal(prog, running), file=sys.stderr)
+            rclpy.try_shutdown(context=context)
+            return DUPLICATE_EXIT
     stop = []
     stopped = Future()
 
@@ -172,6 +187,12 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
         try:
             made = node_factory(context=context)
             groups, nodes = _groups_of(made)
+            mine = {n.get_fully_qualified_name(): running.get(n.get_fully_qualified_name())
+                    for n in nodes}  # (a factory that does not say its names in advance)
+            mine = {q: who for q, who in mine.items() if who}
+            if mine:
+                print(duplicates.refusal(prog, mine), file=sys.stderr)
+                return DUPLICATE_EXIT
             for g in groups:
                 g.start()
                 if g.sample_log is not None and g.nodes:  # the host's chunk interval
