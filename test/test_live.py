@@ -14,9 +14,9 @@ import struct
 import subprocess
 import sys
 import threading
-import time
 
 import pytest
+from waiting import poll as wait_for  # noqa: I100 (the tests' own helper)
 
 pytest.importorskip('foxglove')
 pytest.importorskip('websockets')
@@ -26,16 +26,6 @@ os.environ['ROS_DOMAIN_ID'] = '63'
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CLI = [sys.executable, '-m', 'ceva_ros.cli']
-
-
-def wait_for(condition, timeout_s: float, step_s: float = 0.01) -> bool:
-    """Poll ``condition`` until it is true or ``timeout_s`` passed; return its last value."""
-    end = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > end:
-            return bool(condition())
-        time.sleep(step_s)
-    return True
 
 
 def free_port() -> int:

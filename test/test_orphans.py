@@ -23,6 +23,7 @@ import time
 
 from ceva_ros.ros.samplelog import chunks
 import pytest
+from waiting import poll as _poll  # noqa: I100 (the tests' own helper)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 BIN = os.path.dirname(sys.executable)
@@ -76,16 +77,6 @@ def _children(pid, marker):
         if marker in cmd:
             out.append(int(d))
     return out
-
-
-def _poll(condition, timeout_s, step_s=0.05):
-    """Return True as soon as ``condition()`` holds, False after ``timeout_s``."""
-    end = time.monotonic() + timeout_s
-    while not condition():
-        if time.monotonic() > end:
-            return bool(condition())
-        time.sleep(step_s)
-    return True
 
 
 def _kill_and_time(parent, pids):
