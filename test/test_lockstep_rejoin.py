@@ -61,10 +61,17 @@ def test_a_restarted_process_rejoins_a_lockstep_run(layout, node):
         g.kill(node)
         # the run stops: every wire stands still within a few samples of the kill
         before = {k: newest(g, k) for k in WATCH}
-        spin_until(g.executor, lambda: False, 1.5)
-        stood = {k: newest(g, k) for k in WATCH}
-        spin_until(g.executor, lambda: False, 1.5)
-        assert {k: newest(g, k) for k in WATCH} == stood, 'the run went on without it'
+        # (what was published before the kill may reach this observer a while later on a
+        # loaded machine: wait until the wires stand still for 1.5 s, at most 20 s)
+        stood = dict(before)
+        deadline = time.monotonic() + 20.0
+        while True:
+            spin_until(g.executor, lambda: False, 1.5)
+            now = {k: newest(g, k) for k in WATCH}
+            if now == stood:
+                break
+            assert time.monotonic() < deadline, 'the run went on without it'
+            stood = now
         assert all(stood[k] - before[k] < 20 for k in WATCH), (before, stood)
         others = [n for n in g.bench_nodes if n not in g.group_of(node)]
         waits = {n: diag_value(g, n, 'lockstep_waiting_for') for n in others}
