@@ -70,6 +70,22 @@ def add_parser(sub):
     p.add_argument('--live-every', type=int, default=1, metavar='N',
                    help='with --live: every N-th sample of the lift signals (default 1: every '
                         'sample; K, b_hat and events always in full)')
+    e = p.add_argument_group('engine', 'a whole camless engine (docs/engine.md; offline)')
+    e.add_argument('--engine', metavar='CxV',
+                   help='run an engine of C cylinders x V valves (4x4, 6x4, 1x1: the one-valve '
+                        'bench) instead of one valve; needs --mode offline')
+    e.add_argument('--engine-config', metavar='FILE.yaml',
+                   help='firing order, timing per valve type, spread and rail gradient '
+                        '(default: the values of config/engine.yaml)')
+    e.add_argument('--deactivate', action='append', default=[], metavar='CYL@S',
+                   help='switch cylinder CYL off at S seconds: its valves stay seated from '
+                        'their next cycle on (repeatable)')
+    e.add_argument('--activate', action='append', default=[], metavar='CYL@S',
+                   help='fire cylinder CYL again from S seconds on (repeatable)')
+    e.add_argument('--timing', action='append', default=[], metavar='TARGET=OPEN:CLOSE@S',
+                   help='from S seconds on, open and close the valves of TARGET (intake, '
+                        'exhaust or a valve name, e.g. cyl2_intake1) at these crank degrees '
+                        'after their firing TDC (repeatable)')
     p.set_defaults(func=run)
 
 
@@ -163,6 +179,73 @@ def _offline(args, sc, settle, params) -> int:
     return 0
 
 
+def _engine(args, sc, settle) -> int:
+    """``--engine CxV`` (offline): every valve of the engine; the report has ``valves``."""
+    import time
+    from ceva_ros.core.engine import EngineConfig, EngineError, EngineLayout
+    from ceva_ros.core.engine_bench import EngineBench, parse_change
+    try:
+        layout = EngineLayout.parse(args.engine)
+        config = EngineConfig.load(args.engine_config) if args.engine_config else EngineConfig()
+        changes = [parse_change(kind, text) for kind, texts in (
+            ('deactivate', args.deactivate), ('activate', args.activate),
+            ('timing', args.timing)) for text in texts]
+        bench = EngineBench(sc, layout, config, changes)
+    except EngineError as exc:
+        print(f'ceva-bench run: {exc}', file=sys.stderr)
+        return 2
+    n = len(bench.valves)
+    print(f'ceva-bench run: engine {layout.spec} offline (no ROS), {n} valves, '
+          f'{sc.cycles} engine cycles', file=sys.stderr)
+    t0 = time.monotonic()
+    last = [0.0]
+
+    def progress(done, total):
+        now = time.monotonic()
+        if now - last[0] >= 1.0 or done == total:
+            last[0] = now
+            print(f'  {done}/{total} valve samples', file=sys.stderr)
+    try:
+        bench.run(progress)
+    except EngineError as exc:  # (a change refused at its time)
+        print(f'ceva-bench run: {exc}', file=sys.stderr)
+        return 2
+    wall = time.monotonic() - t0
+    report = bench.report(settle)
+    samples = bench.total_samples()
+    report['engine']['summary'].update(
+        samples=samples, wall_s=wall, samples_per_s=samples / wall if wall > 0 else math.nan,
+        valve_samples_per_s=samples * n / wall if wall > 0 else math.nan)
+    print_engine_report(report)
+    if args.report:
+        _write_report(report, args.report)
+    return 0
+
+
+def print_engine_report(report, out=None) -> None:
+    """Print one line per valve (its settled errors, K, b_hat, energy) and the engine's."""
+    out = out if out is not None else sys.stdout
+    print('valve              cyl  phase  open..close deg  cycles  open err max ms  '
+          'close err max ms  K   b_hat  energy J', file=out)
+    for name, v in report['valves'].items():
+        s = v['summary']
+        rows = v['cycles']
+        energy = sum(r['energy_j'] for r in rows) / len(rows) if rows else math.nan
+        print(f'{name:18s} {v["cylinder"]:3d} {v["phase_deg"]:6.0f} '
+              f'{v["open_deg"]:7.0f}..{v["close_deg"]:<7.0f} {len(rows):6d} '
+              f'{_fmt(s.get("opening_error_ms_max", math.nan)):>16} '
+              f'{_fmt(s.get("closing_error_ms_max", math.nan)):>17} '
+              f'{s.get("final_K", 0):2d} {_fmt(s.get("final_b_hat", math.nan), 1):>7} '
+              f'{_fmt(energy, 2):>9}', file=out)
+    e = report['engine']['summary']
+    print('\nengine summary (settled cycles):', file=out)
+    for key in ('opening_error_ms_max', 'closing_error_ms_max', 'events_missing',
+                'energy_per_engine_cycle_j', 'hydraulic_power_w', 'samples', 'wall_s',
+                'samples_per_s', 'valve_samples_per_s'):
+        if key in e:
+            print(f'  {key:26s} {_fmt(e[key], 3)}', file=out)
+
+
 def _start_live(args):
     """``--live PORT``: start the Foxglove server now, before anything; an exit status if not."""
     from ceva_ros.harness import live as _live
@@ -219,6 +302,19 @@ def run(args) -> int:
         return 2
     try:  # names, numbers and output paths, before anything starts
         domain = checks.run_arguments(args)
+        engine_only = [opt for opt, given in (
+            ('--engine-config', args.engine_config), ('--deactivate', args.deactivate),
+            ('--activate', args.activate), ('--timing', args.timing)) if given]
+        if args.engine is None and engine_only:
+            raise checks.UsageError(f'{engine_only[0]}: needs --engine CxV')
+        if args.engine is not None:
+            if args.mode != 'offline':
+                raise checks.UsageError('--engine: runs offline only so far (add --mode '
+                                        'offline); the node graph carries one valve')
+            for opt, given in (('--faults', args.faults), ('--node', args.node),
+                               ('-p', args.param), ('--params-file', args.params_file)):
+                if given:
+                    raise checks.UsageError(f'{opt}: not with --engine (docs/engine.md)')
         if args.mode == 'offline':
             for opt, given in (('--record', args.record), ('--external', args.external),
                                ('--live', args.live is not None)):
@@ -252,6 +348,8 @@ def run(args) -> int:
         paramcheck.check(paramcheck.merge(scenario_parameters(sc, ref), params), bench_nodes)
     except ValueError as exc:
         return checks.refuse('ceva-bench run', checks.UsageError(str(exc)))
+    if args.engine is not None:
+        return _engine(args, sc, settle)
     if args.mode == 'offline':
         try:
             return _offline(args, sc, settle, params)

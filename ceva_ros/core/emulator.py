@@ -77,6 +77,9 @@ class EmulatorOutput(NamedTuple):
     last_landing_mps: float
     laser_m: float
     command_lost: bool
+    #: oil the supply delivered during the sample (m^3, eq 4's q_s1 + q_s2 integrated; the
+    #: hydraulic energy is supply pressure times it); nan for the linear model
+    supplied_volume_m3: float = 0.0
 
 
 class PlantEmulator:
@@ -186,7 +189,7 @@ class PlantEmulator:
         return _new(EmulatorOutput, (
             x, v, p1, p2, seated, full_open, p1 * a1 - p2 * a2, temp, ev[2], ev[0], landing,
             self.last_landing_mps, x if laser_update is None else laser_update(time, period, x),
-            lost))
+            lost, ev[6]))
 
     def _general(self, time: float, period: float,
                  command_v: Optional[float]) -> Union[EmulatorOutput, tuple]:
@@ -229,4 +232,4 @@ class PlantEmulator:
         return _new(EmulatorOutput, (
             x, out.velocity_mps, out.p1_pa, out.p2_pa, out.seated, out.full_open,
             out.p1_pa * self._a1 - out.p2_pa * self._a2, temp, out.full_lift_time_s,
-            out.seat_time_s, landing, self.last_landing_mps, laser, lost))
+            out.seat_time_s, landing, self.last_landing_mps, laser, lost, math.nan))

@@ -114,6 +114,46 @@ def net_force(x, v, p1, p2, P):
 
 
 @njit(cache=True)
+def supply_flows(x, p1, p2, s, P):
+    """
+    Orifice flows of eq (4) at lift ``x``: supply -> chamber 1, chamber 1 -> tank, supply -> 2.
+
+    Chamber 1 is switched by the spool ``s`` (clipped to 0..1) between the supply edge
+    ``A_sup s`` and the tank edge ``A_tank (1 - s)`` (in series with the closing snubber);
+    chamber 2 is fed from the supply through ``A_ret``, its outflow (negative: back into the
+    supply line) passing the opening snubber near full lift. Returns ``(q_s1, q_1t, q_s2)``
+    in m^3/s; ``q_s1 + q_s2`` is what the supply delivers.
+    """
+    xmax = P[I_XMAX]
+    ps = P[I_PS]
+    if s < 0.0:
+        s = 0.0
+    elif s > 1.0:
+        s = 1.0
+    a_sup = P[I_ASUP] * s
+    a_tank = P[I_ATANK] * (1.0 - s)
+    a_ret = P[I_ARET]
+    if P[I_SNUB] > 0.5:
+        a_tank = min(a_tank, snubber_area(x, P[I_SNC_LEN], P[I_SNC_AMIN], P[I_SNC_P],
+                                          P[I_ATANK]))
+    q_s1 = orifice_flow(a_sup, ps - p1, P)
+    q_1t = orifice_flow(a_tank, p1 - P[I_PT], P)
+    dp2 = ps - p2
+    if dp2 < 0.0 and P[I_SNUB] > 0.5:  # outflow of chamber 2 passes the opening snubber
+        a_ret = min(a_ret, snubber_area(xmax - x, P[I_SNO_LEN], P[I_SNO_AMIN], P[I_SNO_P],
+                                        P[I_ARET]))
+    q_s2 = orifice_flow(a_ret, dp2, P)
+    return q_s1, q_1t, q_s2
+
+
+@njit(cache=True)
+def supplied_flow(y, P):
+    """Net flow out of the supply line at state ``y`` (m^3/s): ``q_s1 + q_s2`` of eq (4)."""
+    q_s1, _q_1t, q_s2 = supply_flows(y[0], y[2], y[3], y[4], P)
+    return q_s1 + q_s2
+
+
+@njit(cache=True)
 def rhs(y, mode, s_tgt, P, out):
     """
     Time derivative of the state: eqs (1)-(4) with the servo spool and the snubbers.
@@ -127,29 +167,10 @@ def rhs(y, mode, s_tgt, P, out):
     v = y[1]
     p1 = y[2]
     p2 = y[3]
-    s = y[4]
     xmax = P[I_XMAX]
     a1 = P[I_A1]
     a2 = P[I_A2]
-    ps = P[I_PS]
-    pt = P[I_PT]
-    if s < 0.0:
-        s = 0.0
-    elif s > 1.0:
-        s = 1.0
-    a_sup = P[I_ASUP] * s
-    a_tank = P[I_ATANK] * (1.0 - s)
-    a_ret = P[I_ARET]
-    if P[I_SNUB] > 0.5:
-        a_tank = min(a_tank, snubber_area(x, P[I_SNC_LEN], P[I_SNC_AMIN], P[I_SNC_P],
-                                          P[I_ATANK]))
-    q_s1 = orifice_flow(a_sup, ps - p1, P)
-    q_1t = orifice_flow(a_tank, p1 - pt, P)
-    dp2 = ps - p2
-    if dp2 < 0.0 and P[I_SNUB] > 0.5:  # outflow of chamber 2 passes the opening snubber
-        a_ret = min(a_ret, snubber_area(xmax - x, P[I_SNO_LEN], P[I_SNO_AMIN], P[I_SNO_P],
-                                        P[I_ARET]))
-    q_s2 = orifice_flow(a_ret, dp2, P)
+    q_s1, q_1t, q_s2 = supply_flows(x, p1, p2, y[4], P)
     q_leak = P[I_CLEAK] * (p1 - p2)
     v1 = P[I_V10] + a1 * x
     v2 = P[I_V20] + a2 * (xmax - x)
@@ -364,8 +385,10 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
     ``ev`` (float array, length 10) accumulates events of this call: [0] time of the first seat
     impact (nan if none), [1] largest |v| of the seat impacts, [2] time of the first arrival at
     full lift, [3] number of seat bounces (rebounds that clear BOUNCE_HEIGHT), [4] time of the
-    last seat lift-off, [5] |v| at the first top arrival, [7] rebound-pending flag (carried
-    between calls by the caller), [8] / [9] largest / smallest velocity at sub-step ends.
+    last seat lift-off, [5] |v| at the first top arrival, [6] the oil volume the supply
+    delivered (m^3: ``q_s1 + q_s2`` of eq (4) by the trapezoidal rule over the sub-steps),
+    [7] rebound-pending flag (carried between calls by the caller), [8] / [9] largest /
+    smallest velocity at sub-step ends.
     Returns the new state vector and mode.
     """
     xmax = P[I_XMAX]
@@ -381,6 +404,7 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
     t = t0
     t_end = t0 + h_total
     guard = 0
+    q0 = supplied_flow(y, P)  # the supply's flow at the current state (ev[6])
     while t_end - t > 1e-13 and guard < 100000:
         guard += 1
         # transients (spool travelling) get finer sub-steps: that is where the error lives
@@ -406,6 +430,9 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
                     yc[:] = y
                 t += hc
                 yc[0] = level
+                q1 = supplied_flow(yc, P)
+                ev[6] += 0.5 * (q0 + q1) * hc
+                q0 = q1
                 vimp = yc[1]
                 if hit_seat:
                     if math.isnan(ev[0]):
@@ -433,6 +460,9 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
             if ev[7] > 0.5 and _hermite_max(y[0], y[1], y1[0], y1[1], h, 1.0) > BOUNCE_HEIGHT:
                 ev[3] += 1.0  # a rebound that cleared the bounce height
                 ev[7] = 0.0
+            q1 = supplied_flow(y1, P)
+            ev[6] += 0.5 * (q0 + q1) * h
+            q0 = q1
             y[:] = y1
             t += h
             if y[1] > ev[8]:
@@ -462,6 +492,9 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
                 hc = th * h
                 if hc > 1e-12:
                     y[:] = trbdf2_step(y, mode, s_tgt, P, hc, W, lu, piv, jac)
+                    q1 = supplied_flow(y, P)
+                    ev[6] += 0.5 * (q0 + q1) * hc
+                    q0 = q1
                 t += hc
                 if mode == MODE_SEAT:
                     ev[4] = t
@@ -472,6 +505,9 @@ def advance(y, mode, s_tgt, P, h_total, nsub, t0, ev):
                     ev[4] = t
                 mode = MODE_FREE
                 continue
+            q1 = supplied_flow(y1, P)
+            ev[6] += 0.5 * (q0 + q1) * h
+            q0 = q1
             y[:] = y1
             t += h
     return y, mode

@@ -619,7 +619,7 @@ class CevaPlant:
         return out
 
 
-_EVENTS_INIT = np.array([math.nan, math.nan, math.nan, 0.0, math.nan, math.nan, math.nan, 0.0,
+_EVENTS_INIT = np.array([math.nan, math.nan, math.nan, 0.0, math.nan, math.nan, 0.0, 0.0,
                          0.0, 0.0])
 
 
