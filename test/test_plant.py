@@ -316,3 +316,45 @@ def test_bounce_count_does_not_depend_on_step_size(snubber, expected):
             plant.update(t, period, 12.0 if 0.005 <= t < 0.040 else 0.0)
         counts.append(plant.state.bounces)
     assert counts == [expected] * 3
+
+
+def _pulses(plant, samples=400):
+    """Two 12 V pulses; return (lift, p1, p2) after every sample."""
+    out = []
+    for k in range(samples):
+        on = 40 <= k < 100 or 240 <= k < 300
+        plant.update(k * TS, TS, 12.0 if on else 0.0)
+        y = plant._state.y
+        out.append((float(y[0]), float(y[2]), float(y[3]), plant._state.quiet))
+    return out
+
+
+def test_a_valve_at_rest_is_left_as_it_is_and_moves_as_if_integrated(monkeypatch):
+    """
+    The rest shortcut (held on a stop, pressures settled) against integrating every sample.
+
+    With the shortcut off (``QUIET_PA`` negative: never at rest) the same pulses give the
+    same lift to 1 nm and the same pressures to 1 Pa, and the shortcut covers most of the
+    samples between the strokes.
+    """
+    from ceva_ros.core import plant as plant_mod
+    fast = _pulses(CevaPlant(PlantParams(), oil_temp_c=20.0))
+    monkeypatch.setattr(plant_mod, 'QUIET_PA', -1.0)
+    slow = _pulses(CevaPlant(PlantParams(), oil_temp_c=20.0))
+    assert not any(q for *_, q in slow)
+    assert sum(q for *_, q in fast) > 0.5 * len(fast)
+    for (x, p1, p2, _), (xs, p1s, p2s, _) in zip(fast, slow):
+        assert abs(x - xs) < 1e-9 and abs(p1 - p1s) < 1.0 and abs(p2 - p2s) < 1.0
+
+
+def test_a_change_of_oil_temperature_wakes_a_valve_at_rest():
+    plant = CevaPlant(PlantParams(), oil_temp_c=20.0)
+    for k in range(60):
+        plant.update(k * TS, TS, 0.0)
+    assert plant._state.quiet
+    plant.oil_temp_c = 30.0
+    assert not plant._state.quiet
+    p1 = float(plant._state.y[2])
+    for k in range(60, 120):
+        plant.update(k * TS, TS, 0.0)
+    assert plant._state.quiet and plant._state.y[2] != p1  # (the new rest pressure)

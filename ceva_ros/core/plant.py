@@ -250,6 +250,10 @@ class PlantState:
     bounces: int
     rebound_pending: float
     last_command_v: float
+    #: at rest: held on a stop, the spool at its target and the chamber pressures settled
+    #: (within :data:`QUIET_PA` over the last sample); the next sample without a command edge
+    #: then leaves the state as it is (nothing can move) instead of integrating it
+    quiet: bool = False
 
 
 class CevaPlant:
@@ -289,6 +293,7 @@ class CevaPlant:
             self._P = self._build_vector(t)
             self._lin = None
             self._partials = {}
+            self._unsettle()
 
     @property
     def effective_oil_temp_c(self) -> float:
@@ -328,6 +333,7 @@ class CevaPlant:
             raise ValueError(f'parameter oil_offset_c={oil_offset_c!r}: {exc}') from None
         self._cond = cond
         self._P = self._build_vector(self._temp)
+        self._unsettle()
         self._lin = None
         self._partials = {}
 
@@ -426,6 +432,12 @@ class CevaPlant:
         p = self.params
         return np.array([0.0, 0.0, p.tank_pressure_pa, p.supply_pressure_pa, 0.0])
 
+    def _unsettle(self) -> None:
+        # the model changed (oil, conditions): the rest state is found again by integrating
+        st = getattr(self, '_state', None)
+        if st is not None:
+            st.quiet = False
+
     def reset(self, time: float = 0.0) -> None:
         """Valve at rest on its seat, servo de-energised."""
         self._state = PlantState(y=self.equilibrium_closed(), mode=hy.MODE_SEAT, pending=[],
@@ -500,6 +512,12 @@ class CevaPlant:
         y = st.y
         mode = st.mode
         P = self._P
+        if st.quiet and not (st.pending and st.pending[0][0] < t_end - 1e-13):
+            # at rest (held on a stop, nothing changes): only the leakage flows on
+            ev[6] = hy.supplied_flow(y, P) * period
+            st.time = t_end
+            return ev
+        y0, s0 = y, st.s_target
         nsub = self.params.substeps
         h_nom = period / nsub
         while t < t_end - 1e-13:
@@ -513,6 +531,9 @@ class CevaPlant:
             t = t_next
             if st.pending and st.pending[0][0] <= t + 1e-13:
                 st.s_target = st.pending.pop(0)[1]
+        st.quiet = bool(mode != hy.MODE_FREE and mode == st.mode and st.s_target == s0 and
+                        abs(y[4] - s0) <= QUIET_SPOOL and abs(y[2] - y0[2]) <= QUIET_PA and
+                        abs(y[3] - y0[3]) <= QUIET_PA)
         st.y = y
         st.mode = int(mode)
         st.time = t_end
@@ -619,6 +640,11 @@ class CevaPlant:
         return out
 
 
+#: A valve held on a stop whose chamber pressures moved less than this in a sample (Pa: a
+#: tenth of the Newton tolerance of :mod:`ceva_ros.core.hydraulics`) and whose spool is within
+#: QUIET_SPOOL of its target is at rest (:attr:`PlantState.quiet`).
+QUIET_PA = 0.01
+QUIET_SPOOL = 1e-12
 _EVENTS_INIT = np.array([math.nan, math.nan, math.nan, 0.0, math.nan, math.nan, 0.0, 0.0,
                          0.0, 0.0])
 
