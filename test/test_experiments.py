@@ -179,3 +179,23 @@ def test_cli_experiment_prints_wall_time_and_refuses_unknown_names(tmp_path, cap
     assert main(['experiment', 'fig99', '--out', str(tmp_path)]) == 2
     assert main(['experiment', 'fig13', '--out', str(tmp_path), '--workers', '0']) == 2
     assert '--workers' in capsys.readouterr().err
+
+
+def test_engine_experiment(tmp_path):
+    """A 2x2 engine: only the improved controller holds 1 ms on the ramp; the step's energy."""
+    d = _run('engine', tmp_path, workers=2, spec='2x2')
+    cold = d['cold_start']
+    assert cold['improved']['within_tolerance'] and cold['improved']['worst_settled_ms'] <= 1.0
+    assert not cold['paper-sensorless']['within_tolerance']
+    assert len(cold['improved']['errors_ms']) == 4
+    by = {(e['oil_c'], e['rpm']): e for e in d['energy']}
+    # warm oil leaks more (the supply delivers the leakage too); power grows with the speed
+    assert by[(40.0, 1000.0)]['energy_j'] > by[(-3.0, 1000.0)]['energy_j']
+    assert by[(40.0, 1500.0)]['power_w'] > by[(40.0, 1000.0)]['power_w']
+    step = d['deactivation']
+    assert step['firing_cycles_changed'] == 0 and step['cylinders'] == [2]
+    off, on = step['off_cycle'], step['on_cycle']
+    plain, got = step['plain_energy_j'], step['energy_j']
+    # a whole deactivated engine cycle: cylinder 2's share is gone, all but its leakage
+    assert 0.45 * plain[off + 2] < got[off + 2] < 0.6 * plain[off + 2]
+    assert got[-1] == pytest.approx(plain[-1], rel=1e-6)

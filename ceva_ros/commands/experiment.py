@@ -4,14 +4,15 @@ import sys
 import time
 
 from ceva_ros.experiments import (
-    default_workers, EXPERIMENTS, faults_table, run_experiment, run_experiments,
+    default_workers, engine_table, EXPERIMENTS, faults_table, run_experiment, run_experiments,
     stderr_progress, SWEEP_CONTROLLERS, sweep_table)
 
 
 def add_parser(sub):
     """Register the subcommand."""
     p = sub.add_parser('experiment', help='run a paper experiment (figures 3, 7, 9, 13, 14, '
-                                          'snubber, timing sweep, cold start, faults)',
+                                          'snubber, timing sweep, cold start, faults, '
+                                          'engine)',
                        description='Run one experiment of docs/results.md on the offline bench '
                                    'and write DIR/NAME.png and DIR/NAME.json.')
     p.add_argument('name', choices=tuple(EXPERIMENTS) + ('all',), help='experiment, or all')
@@ -64,6 +65,8 @@ def run(args) -> int:
         print(sweep_table(data['timing-sweep']['rows']))
     if 'faults' in data:
         print(faults_table(data['faults']['rows']))
+    if 'engine' in data:
+        print(engine_table(data['engine']))
     for name in names:
         print(f'wrote {args.out}/{name}.png and {name}.json')
     print(f'experiment {args.name}: wall time {wall:.1f} s with {workers} worker(s)')

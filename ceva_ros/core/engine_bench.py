@@ -15,8 +15,10 @@ desired and actual events (``desired_opening_s``, ``opening_s``, ``desired_closi
 ``closing_s``: seconds from the run's start, plant truth) and the pulse's hydraulic energy
 (``supplied_volume_m3``: the oil the supply delivered from the pulse's issued opening to the
 next one, eq 4's ``q_s1 + q_s2`` integrated in the plant; ``energy_j`` = the valve's supply
-pressure times it). The engine summary gives the worst settled errors over the valves and the
-hydraulic power ``sum of energy per engine cycle / (120 / rpm)``.
+pressure times it). The engine summary gives the worst settled errors over the valves, the
+hydraulic energy of every engine cycle (what every valve's supply delivered within the cycle's
+720 degrees, the leakage of a seated or deactivated valve included) and the hydraulic power
+``energy per engine cycle / (120 / rpm)``.
 """
 
 from dataclasses import replace
@@ -281,6 +283,18 @@ class EngineBench:
             out.append(r)
         return out
 
+    def _cycle_energy(self, name: str, start: float, cycle_s: float, n: int) -> np.ndarray:
+        """Return valve ``name``'s hydraulic energy in each of the first ``n`` engine cycles."""
+        bench = self.benches[name]
+        vols = np.fromiter((r[1].supplied_volume_m3 for r in bench._rows), float,
+                           len(bench._rows))
+        cum = np.concatenate(([0.0], np.cumsum(vols)))
+        k0 = bench._rows[0][0] if bench._rows else 0
+        # sample k holds what the supply gave over [k - 1, k] Ts: cycle c is (k_c, k_c+1]
+        ks = [int(round((start + c * cycle_s) / self.Ts)) for c in range(n + 1)]
+        idx = np.clip(np.array(ks) + 1 - k0, 0, len(vols))
+        return np.diff(cum[idx]) * self.supply_pa[name]
+
     def report(self, settle: int = 0) -> Dict[str, Any]:
         """
         Return ``{'engine', 'valves'}``: the engine and its summary, per valve its cycles.
@@ -303,10 +317,7 @@ class EngineBench:
                     worst[key] = max(worst[key], x)
             missing += summary.get('opening_events_missing', 0) + summary.get(
                 'closing_events_missing', 0)
-            for r in rows:
-                n = int(math.floor((r['command_open_s'] - start) / cycle_s))
-                if 0 <= n < len(energy):
-                    energy[n] += r['energy_j']
+            energy += self._cycle_energy(v.name, start, cycle_s, len(energy))
             valves[v.name] = {
                 'cylinder': v.cylinder, 'kind': v.kind, 'phase_deg': v.phase_deg,
                 'open_deg': v.open_deg, 'close_deg': v.close_deg,

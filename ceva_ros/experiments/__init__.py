@@ -23,6 +23,10 @@ docs/results.md. ``progress(text)`` receives lines of progress.
 * ``faults``: every fault of :mod:`ceva_ros.core.faults` against every controller: detected or
   not and after how many engine cycles, event errors, landing velocity, the valve off its seat
   outside its schedule (docs/faults.md).
+* ``engine``: a 4x4 engine's cold start under the paper's controllers and the improved one
+  (valve x cycle heat maps of the timing error), its lift diagram over crank angle, its
+  hydraulic energy against oil temperature and rpm, a cylinder deactivation step
+  (docs/engine.md).
 """
 
 import json
@@ -31,6 +35,7 @@ import time
 from typing import Any, Callable, Dict, Iterable, Optional
 
 from ceva_ros.experiments.common import clean, DPI, Plan, stderr_progress, Task
+from ceva_ros.experiments.engine import engine_table, plan_engine
 from ceva_ros.experiments.faults import faults_table, plan_faults
 from ceva_ros.experiments.identification import FIG9_TEMPS_C, PAPER_B_HAT, plan_fig9
 from ceva_ros.experiments.models import plan_fig7
@@ -40,7 +45,7 @@ from ceva_ros.experiments.timing import (
     IMPROVED_TOL_MS, LITERAL_CONTROL, plan_cold_start, plan_fig13, plan_fig14,
     plan_timing_sweep, SWEEP_CONTROLLERS, SWEEP_RPMS, sweep_table, SWEEP_TEMPS_C)
 
-__all__ = ['EXPERIMENTS', 'faults_table', 'FIG9_TEMPS_C', 'IMPROVED_TOL_MS', 'LITERAL_CONTROL',
+__all__ = ['engine_table', 'EXPERIMENTS', 'faults_table', 'FIG9_TEMPS_C', 'IMPROVED_TOL_MS', 'LITERAL_CONTROL',
            'PAPER_B_HAT', 'PLANS', 'SWEEP_CONTROLLERS', 'SWEEP_RPMS', 'SWEEP_TEMPS_C',
            'default_workers', 'run_experiment', 'run_experiments', 'stderr_progress',
            'sweep_table']
@@ -49,7 +54,7 @@ __all__ = ['EXPERIMENTS', 'faults_table', 'FIG9_TEMPS_C', 'IMPROVED_TOL_MS', 'LI
 PLANS: Dict[str, Callable[..., Plan]] = {
     'fig3': plan_fig3, 'snubber': plan_snubber, 'fig7': plan_fig7, 'fig9': plan_fig9,
     'fig13': plan_fig13, 'fig14': plan_fig14, 'timing-sweep': plan_timing_sweep,
-    'cold-start': plan_cold_start, 'faults': plan_faults,
+    'cold-start': plan_cold_start, 'faults': plan_faults, 'engine': plan_engine,
 }
 
 
