@@ -76,8 +76,8 @@ def test_a_second_lockstep_graph_makes_the_run_fail_naming_it(context, other_gra
 def test_run_command_exits_1_naming_the_clash(context, other_graph, capfd):
     other_graph('/clash2')
     assert _discovered(context, '/clash2/servo/command')
-    for _ in range(3):  # a run shorter than discovery's first rounds may not see it yet
-        rc = main(['run', '--cycles', '1', '--mode', 'lockstep', '--namespace', '/clash2'])
+    for _ in range(5):  # a run shorter than discovery's first rounds may not see it yet
+        rc = main(['run', '--cycles', '40', '--mode', 'lockstep', '--namespace', '/clash2'])
         if rc:
             break
     err = capfd.readouterr().err
