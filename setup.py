@@ -74,7 +74,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         (os.path.join('share', package_name, 'config'),
-         glob('config/*.yaml') + glob('config/*.json')),
+         glob('config/*.yaml') + glob('config/*.json') + glob('config/*.xml')),
     ],
     install_requires=['setuptools', 'numpy', 'PyYAML', 'rosbags'],
     zip_safe=True,

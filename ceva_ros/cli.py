@@ -75,7 +75,8 @@ def _debug_requested(argv) -> bool:
 def main(argv=None) -> int:
     """Entry point of ``ceva-bench``: parse, run the subcommand, never show a raw traceback."""
     # Networking rule: DDS traffic stays on loopback unless the user opts out explicitly.
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from ceva_ros.ros.environment import apply_defaults
+    apply_defaults()  # (and the Fast DDS profile: docs/networking.md)
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = _debug_requested(argv)
     if DEBUG_FLAG in argv:

@@ -11,6 +11,9 @@ import sys
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(1 + os.getpid() % 100))
+# the package's Fast DDS profile, as its entry points use it (ceva_ros.ros.environment)
+os.environ.setdefault('FASTRTPS_DEFAULT_PROFILES_FILE', os.path.join(
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'config', 'fastdds.xml'))
 _prefix = sys.prefix
 if _prefix not in os.environ.get('AMENT_PREFIX_PATH', '').split(os.pathsep):
     os.environ['AMENT_PREFIX_PATH'] = os.pathsep.join(

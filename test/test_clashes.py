@@ -111,3 +111,62 @@ def test_second_publisher_and_duplicate_node_are_faults_that_clear(context):
                 twin.destroy_node()
             except Exception:
                 pass
+
+
+_WRITER = """
+import sys, time
+from ceva_ros.ros.environment import apply_defaults
+apply_defaults()
+import rclpy
+from sensor_msgs.msg import JointState
+from ceva_ros.ros import topics
+rclpy.init()
+node = rclpy.create_node('ghost_writer', namespace='/ghost')
+pub = node.create_publisher(JointState, 'valve/state', topics.SIGNAL_PUB_QOS)
+while True:
+    rclpy.spin_once(node, timeout_sec=0.05)
+"""
+
+
+def test_a_killed_predecessor_is_no_second_publisher(context):
+    """
+    A writer SIGKILLed and started again: its ghost stays in discovery, but is not counted.
+
+    The graph shows two publishers of ``valve/state`` (the dead one until its lease of
+    ``config/fastdds.xml`` runs out, 3 s) while the restarted one runs: the detector raises no
+    ``second_publisher`` meanwhile, the ghost is gone within 10 s, and a second live writer
+    then is the fault as before.
+    """
+    from ceva_ros.nodes.detector import DetectorNode
+    ex = EventsExecutor(context=context)
+    det = DetectorNode(kind='open', context=context, namespace='/ghost', parameter_overrides=[
+        Parameter('diagnostics_period_s', value=0.1), Parameter('input_timeout_s', value=1.0)])
+    sub = det.inputs['valve_state'].subscription
+    procs = []
+
+    def start():
+        procs.append(subprocess.Popen([sys.executable, '-c', _WRITER],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    try:
+        ex.add_node(det)
+        start()
+        assert spin_until(ex, lambda: sub.get_publisher_count() == 1, 20.0)
+        procs[0].kill()
+        procs[0].wait()
+        start()
+        seen_two = spin_until(ex, lambda: sub.get_publisher_count() == 2, 20.0)
+        raised = []
+        while sub.get_publisher_count() == 2:  # the ghost and its successor
+            spin_until(ex, lambda: False, 0.1)
+            raised.append('second_publisher' in det.faults.active)
+        assert seen_two and raised, 'the restarted writer was not seen beside the ghost'
+        assert not any(raised), det.faults.active.get('second_publisher')
+        assert spin_until(ex, lambda: sub.get_publisher_count() == 1, 10.0)
+        start()  # a second live writer
+        assert spin_until(ex, lambda: 'second_publisher' in det.faults.active, 10.0)
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        det.destroy_node()
+        for p in procs:
+            p.kill()
+            p.wait()

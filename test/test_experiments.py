@@ -194,7 +194,7 @@ def test_engine_experiment(tmp_path):
     assert by[(40.0, 1500.0)]['power_w'] > by[(40.0, 1000.0)]['power_w']
     step = d['deactivation']
     assert step['firing_cycles_changed'] == 0 and step['cylinders'] == [2]
-    off, on = step['off_cycle'], step['on_cycle']
+    off = step['off_cycle']
     plain, got = step['plain_energy_j'], step['energy_j']
     # a whole deactivated engine cycle: cylinder 2's share is gone, all but its leakage
     assert 0.45 * plain[off + 2] < got[off + 2] < 0.6 * plain[off + 2]

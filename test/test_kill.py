@@ -15,6 +15,10 @@ restarting the others.
   the end of its pulse and only ever opens inside a commanded pulse.
 * The hardware killed: nothing drives the emulated valve; the restarted plant starts seated and
   the loop resumes.
+
+No node raises ``second_publisher``, ``duplicate_node`` or ``valve_no_response`` after a
+restart: the killed process's writers, still in discovery for the lease of
+``config/fastdds.xml``, are known dead.
 """
 
 import math
@@ -189,6 +193,7 @@ def rejoin(g, node, attempts=3, rounds=2):
 
 
 def check_kill(g, node):
+    seen = {n: len(windows(g, n)) for n in g.bench_nodes}
     wait_open(g)
     spin_until(g.executor, lambda: False, 0.005)  # well inside the pulse
     k_kill = now_k()
@@ -244,6 +249,13 @@ def check_kill(g, node):
         assert recorded >= int(0.25 / TS) and judged >= 0.8 * recorded, \
             f'{node} killed: {judged} of the {recorded} recorded samples judged'
     rejoin(g, node)
+    # the killed process's writers stay in discovery until its lease runs out, but are known
+    # dead: no node takes the restarted one for a second writer or a duplicate (and no monitor
+    # takes the restart for a valve that does not respond)
+    for n in g.bench_nodes:
+        for w in windows(g, n)[seen[n]:]:
+            for clash in ('second_publisher', 'duplicate_node', 'valve_no_response'):
+                assert clash not in w.get('faults', ''), f'{node} restarted: {n} {w["faults"]}'
 
 
 @pytest.mark.parametrize('layout, nodes', [

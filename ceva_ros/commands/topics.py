@@ -7,7 +7,6 @@ measured over a short window; ``echo`` prints messages as YAML (``---`` between 
 """
 
 import contextlib
-import os
 import sys
 import time
 
@@ -15,7 +14,8 @@ import time
 @contextlib.contextmanager
 def _graph_node(name):
     """Yield (node, executor) in a private context, torn down on exit."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from ceva_ros.ros.environment import apply_defaults
+    apply_defaults()
     import rclpy
     from rclpy.context import Context
     from rclpy.experimental import EventsExecutor

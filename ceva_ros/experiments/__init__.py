@@ -45,7 +45,8 @@ from ceva_ros.experiments.timing import (
     IMPROVED_TOL_MS, LITERAL_CONTROL, plan_cold_start, plan_fig13, plan_fig14,
     plan_timing_sweep, SWEEP_CONTROLLERS, SWEEP_RPMS, sweep_table, SWEEP_TEMPS_C)
 
-__all__ = ['engine_table', 'EXPERIMENTS', 'faults_table', 'FIG9_TEMPS_C', 'IMPROVED_TOL_MS', 'LITERAL_CONTROL',
+__all__ = ['engine_table', 'EXPERIMENTS', 'faults_table', 'FIG9_TEMPS_C', 'IMPROVED_TOL_MS',
+           'LITERAL_CONTROL',
            'PAPER_B_HAT', 'PLANS', 'SWEEP_CONTROLLERS', 'SWEEP_RPMS', 'SWEEP_TEMPS_C',
            'default_workers', 'run_experiment', 'run_experiments', 'stderr_progress',
            'sweep_table']

@@ -20,6 +20,7 @@ from ceva_ros.harness.collect import make_collector, WATCHED
 from ceva_ros.harness.launch import clean_shared_memory, fqn, Processes, release
 from ceva_ros.nodes.registry import group_name, parse_layout
 from ceva_ros.ros import topics
+from ceva_ros.ros.environment import apply_defaults
 
 
 #: Real time: the groups start this long after their release (s), on one sample.
@@ -209,7 +210,7 @@ class Graph:
         from rclpy.experimental import EventsExecutor
         if self.domain_id is not None:
             os.environ['ROS_DOMAIN_ID'] = str(self.domain_id)
-        os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        apply_defaults()  # LOCALHOST discovery, the Fast DDS profile
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.executor = EventsExecutor(context=self.context)

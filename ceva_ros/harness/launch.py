@@ -21,6 +21,7 @@ import time
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from ceva_ros.nodes.registry import GROUP_EXECUTABLES, group_name, NODES
+from ceva_ros.ros.environment import apply_defaults, config_dir
 from ceva_ros.ros.parentwatch import child_env
 
 #: Seconds the processes of a run have to stop on SIGINT before they are killed.
@@ -30,23 +31,10 @@ STOP_GRACE_S = 10.0
 _ROS_LOG_LINE = re.compile(r'^\[(DEBUG|INFO|WARN|ERROR|FATAL)\] \[')
 
 
-def config_dir() -> str:
-    """Directory of the params files: the installed share directory, else the source tree."""
-    here = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
-        os.path.abspath(__file__)))), 'config')
-    if os.path.isdir(here):
-        return here
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        return os.path.join(get_package_share_directory('ceva_ros'), 'config')
-    except Exception:  # pragma: no cover - neither a source tree nor an install
-        return here
-
-
 def ros_env(domain_id: Optional[int] = None) -> Dict[str, str]:
     """Environment of a bench process: LOCALHOST discovery by default, the run's domain id."""
     env = dict(os.environ)
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_defaults(env)
     if domain_id is not None:
         env['ROS_DOMAIN_ID'] = str(domain_id)
     prefix = sys.prefix

@@ -78,7 +78,8 @@ def run_recorder(args, prog='bag_recorder'):
     """
     from ceva_ros.ros.parentwatch import tie_to_parent
     tie_to_parent()
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from ceva_ros.ros.environment import apply_defaults
+    apply_defaults()
     from .bagio import BagError
     from .recorder import Recorder
 
@@ -168,7 +169,8 @@ class RecorderProcess:
         self.cmd = cmd
         self.out_dir = str(out_dir)
         self.env = dict(os.environ if env is None else env)
-        self.env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        from ceva_ros.ros.environment import apply_defaults
+        apply_defaults(self.env)
         self.proc = None
         self.lines = []
         self.errors = []
@@ -265,7 +267,8 @@ class RecorderProcess:
 
 def main(argv=None):
     """Entry point of the ``bag_recorder`` executable (``ros2 run ceva_ros bag_recorder``)."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from ceva_ros.ros.environment import apply_defaults
+    apply_defaults()
     if argv is None:
         argv = sys.argv[1:]
     if '--ros-args' in argv:  # ros2 run passes ROS arguments after the program's own

@@ -12,7 +12,6 @@ and prints the per-topic counts as JSON at the end (the benchmark's publisher si
 
 import argparse
 import json
-import os
 import signal
 import sys
 import threading
@@ -166,7 +165,8 @@ class SyntheticPublishers:
 
 def main(argv=None):
     """Publish synthetic topics until ``--duration`` passes or SIGINT/SIGTERM; print counts."""
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from ceva_ros.ros.environment import apply_defaults
+    apply_defaults()
     p = argparse.ArgumentParser(description=__doc__.split('\n')[1])
     p.add_argument('--duration', type=float, default=5.0)
     p.add_argument('--joint', type=int, default=5, help='number of JointState topics')

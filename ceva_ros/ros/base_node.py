@@ -27,6 +27,7 @@ from ceva_ros.core.wiring import inputs_of
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import finite, InputRefused, joint_values
 from ceva_ros.ros.diagnostics import Faults, Histogram, node_status, NodeSnapshot
+from ceva_ros.ros.duplicates import live_nodes_named, live_publishers
 from ceva_ros.ros.faults import node_fault_specs, NodeFaults
 from ceva_ros.ros.group import GROUP_PARAMS, ProcessGroup
 from ceva_ros.ros.params import SpecParameters
@@ -481,19 +482,26 @@ class CevaNode(Node):
         a user's node beside the bench's); ``duplicate_node``: another node has this node's
         fully qualified name; ``second_lockstep_graph``: more than one publisher of ``/clock``
         in lockstep (another lockstep graph in this domain). Each clears when the other one is
-        gone (a crashed process's endpoints leave DDS discovery after its lease expires).
+        gone. A killed process of this host does not count from its death on (its endpoints
+        stay in discovery until its lease runs out, 3 s with ``config/fastdds.xml``, but are
+        traced to its process: :func:`ceva_ros.ros.duplicates.live_publishers`), so a
+        restarted process is not taken for a second writer beside its predecessor.
         """
-        wires = [(o.topic.name, self.count_publishers(o.resolved))
+        wires = [(o.topic.name, o.resolved, self.count_publishers(o.resolved))
                  for o in self.outputs.values() if isinstance(o, JointOutput)]
-        wires += [(i.topic.name, i.subscription.get_publisher_count())
+        wires += [(i.topic.name, i.resolved, i.subscription.get_publisher_count())
                   for i in self.inputs.values() if i.subscription is not None]
+        # (more than one in the graph: leave out a killed predecessor's ghost writers)
+        wires = [(name, n if n <= 1 else live_publishers(self, resolved))
+                 for name, resolved, n in wires]
         many = sorted({f'{name} ({n} publishers)' for name, n in wires if n > 1})
         if many:
             self.set_fault('second_publisher', 'more than one publisher on ' + ', '.join(many))
         else:
             self.clear_fault('second_publisher')
         me = (self.get_name(), self.get_namespace())
-        if sum(1 for n in self.get_node_names_and_namespaces() if n == me) > 1:
+        if sum(1 for n in self.get_node_names_and_namespaces() if n == me) > 1 and \
+                live_nodes_named(self, *me) > 1:
             self.set_fault('duplicate_node', f'another node is named {self.fqn}')
         else:
             self.clear_fault('duplicate_node')

@@ -80,17 +80,23 @@ def _alive(pid16: int) -> Optional[int]:
     return None
 
 
-def process_of(prefix: bytes, own_host: bytes) -> Optional[str]:
+def process_of(prefix: bytes, own_host: bytes, this_process: bool = True) -> Optional[str]:
     """
     Return the live process behind a Fast DDS GUID prefix, said for a user (None: it is dead).
 
     ``prefix``: the first 12 bytes of an endpoint GID (vendor, host id, pid, ...);
     ``own_host``: this host's id (bytes 2-3 of a GID of this process). A participant of another
-    host cannot be traced: it counts as live, named by its GUID prefix.
+    host cannot be traced: it counts as live, named by its GUID prefix. ``this_process``: a
+    participant of this process's pid is this process, alive (False: the start-up probe, run
+    before this process has nodes of its own, takes it for a dead predecessor whose pid ends
+    alike).
     """
     if prefix[2:4] != own_host:
         return f'participant GID {prefix.hex()} on another host'
-    pid = _alive(prefix[4] | prefix[5] << 8)
+    pid16 = prefix[4] | prefix[5] << 8
+    if this_process and pid16 == os.getpid() & 0xFFFF:  # (a node of this process: alive)
+        return f'pid {os.getpid()} (this process)'
+    pid = _alive(pid16)
     return None if pid is None else f'pid {pid} on host {socket.gethostname()}'
 
 
@@ -131,7 +137,8 @@ class _Probe:
         host = self.own_host()
         if not gids or host is None:
             return None
-        return [who for who in (process_of(g, host) for g in gids) if who is not None]
+        return [who for who in (process_of(g, host, this_process=False) for g in gids)
+                if who is not None]
 
     def destroy(self) -> None:
         self.node.destroy_node()
@@ -184,3 +191,44 @@ def refusal(prog: str, running: Dict[str, str]) -> str:
     what = '; '.join(f'{", ".join(qs)} run{"s" if len(qs) == 1 else ""} already '
                      f'(another process: {who})' for who, qs in by.items())
     return f'{prog}: error: duplicate_node: {what}; refusing to start'
+
+
+def _own_host(node) -> Optional[bytes]:
+    """Return this host's id (bytes 2-3 of a GID of ``node``'s own publishers), or None."""
+    for topic in ('/rosout', '/parameter_events'):
+        for i in node.get_publishers_info_by_topic(topic):
+            if i.node_name == node.get_name() and i.node_namespace == node.get_namespace():
+                return bytes(i.endpoint_gid)[2:4]
+    return None
+
+
+def live_publishers(node, topic: str) -> int:
+    """
+    Return the publishers of ``topic`` whose processes live (a dead predecessor's do not count).
+
+    A SIGKILLed process's writers stay in discovery until its participant's lease runs out
+    (3 s with ``config/fastdds.xml``, else 20 s); traced to their processes by their GIDs
+    (see the module docstring), those of a process of this host that no longer exists are
+    left out at once. Writers of other hosts count as live.
+    """
+    infos = node.get_publishers_info_by_topic(topic)
+    if len(infos) <= 1:
+        return len(infos)
+    host = _own_host(node)
+    if host is None:
+        return len(infos)
+    return sum(1 for i in infos if process_of(bytes(i.endpoint_gid)[:12], host) is not None)
+
+
+def live_nodes_named(node, name: str, namespace: str) -> int:
+    """Return the nodes named ``namespace/name`` whose processes live (see live_publishers)."""
+    seen = [(n, ns) for n, ns in node.get_node_names_and_namespaces()
+            if n == name and ns == namespace]
+    if len(seen) <= 1:
+        return len(seen)
+    host = _own_host(node)
+    infos = [i for i in node.get_publishers_info_by_topic('/rosout')
+             if i.node_name == name and i.node_namespace == namespace]
+    if host is None or len(infos) < len(seen):  # (not every one traceable yet)
+        return len(seen)
+    return sum(1 for i in infos if process_of(bytes(i.endpoint_gid)[:12], host) is not None)

@@ -18,6 +18,7 @@ import sys
 from typing import Any, Callable, List, Optional
 
 from ceva_ros.ros import duplicates
+from ceva_ros.ros.environment import apply_defaults
 from ceva_ros.ros.group import ProcessGroup
 from ceva_ros.ros.parentwatch import tie_to_parent
 
@@ -144,7 +145,7 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
     group runs as its inputs arrive.
     """
     tie_to_parent()  # SIGTERM (the way out below) when the process that started this one dies
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    apply_defaults()  # LOCALHOST discovery, the Fast DDS profile (docs/networking.md)
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
     prog = prog or os.path.basename(sys.argv[0] or 'ceva_ros')

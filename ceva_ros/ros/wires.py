@@ -30,6 +30,7 @@ from ceva_ros.core.wiring import WIRES
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import InputRefused, JointCodec, read_stamp
 from ceva_ros.ros.diagnostics import Histogram, InputSnapshot
+from ceva_ros.ros.duplicates import live_publishers
 from ceva_ros.ros.signals import CANONICAL
 from ceva_ros.ros.timebase import NS_PER_S
 from sensor_msgs.msg import JointState
@@ -290,7 +291,8 @@ class Input:
         self.new = False
         if self.mixed_until is not None and k > self.mixed_until:
             node = self.node
-            if node.count_publishers(self.resolved) > 1:  # the other writer is still there
+            if node.count_publishers(self.resolved) > 1 and \
+                    live_publishers(node, self.resolved) > 1:  # the other writer is still there
                 self.mixed_until = k + max(1, node.input_timeout_ns // node.ts_ns)
             else:  # one writer again
                 self.mixed_until = None
