@@ -66,3 +66,14 @@ def test_the_same_measurement_without_a_gap_is_used(settled):
 def test_after_a_gap_the_planted_measurement_is_not_taken(settled, jump, lose):
     step, before, after = _planted(settled, jump=jump, lose=lose)
     assert step.core.state.event_error_close_s == before.event_error_close_s < 0.1
+
+
+@pytest.mark.parametrize('rpm', [600.0, 1000.0, 2000.0])
+def test_the_hold_is_one_engine_cycle_at_the_schedule_s_speed(rpm):
+    """After a jump the hold lasts 120 / rpm s: 200 samples at 600 rpm, 60 at 2000."""
+    b = Bench(Scenario(oil_temp_c=40.0, rpm=rpm, cycles=3, controller='paper-sensorless'))
+    b._advance(b.cycle_samples)
+    step = b.steps['timing_controller']
+    k = b.k + 2000
+    step.step(k, k * b.Ts, b.Ts, dict(b._cur), {})
+    assert step._gap_until == k + round(120.0 / rpm / b.Ts)

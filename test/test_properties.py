@@ -378,6 +378,7 @@ def _stubbed_back_ends(world):
         mp.setattr(experiment, 'run_experiments', lambda names, *a, **k: {
             n: {'rows': []} for n in names}, raising=False)
         mp.setattr(experiment, 'sweep_table', lambda rows: '')
+        mp.setattr(experiment, 'engine_table', lambda data: '')
         mp.setattr(export, 'export_csv', export_csv)
         mp.setattr(plot, 'plot_runs', plot_runs)
         mp.setattr(topics_cmd, '_graph_node', _fake_graph_node)

@@ -52,12 +52,17 @@ class Bench(Node):
         self.create_subscription(v.msg_type, v.name, lambda m: self.lift.append(m.position[0]),
                                  v.sub_qos())
         self.volts = None
+        self.last_k = -1
         self.timer = self.create_timer(1e-3, self._tick)
 
     def command(self, volts, names=('servo_valve',), effort=None):
         msg = JointState(name=list(names), effort=[volts] if effort is None else effort)
         now = self.get_clock().now().nanoseconds
-        stamp_of((now + TS_NS // 2) // TS_NS, TS_NS, msg.header.stamp)
+        # one writer stamps each sample once and in order (a timer that fires twice within
+        # one sample on a loaded machine must not stamp it twice: that reads as two writers)
+        k = max((now + TS_NS // 2) // TS_NS, self.last_k + 1)
+        self.last_k = k
+        stamp_of(k, TS_NS, msg.header.stamp)
         self.pub.publish(msg)
 
     def _tick(self):

@@ -443,6 +443,9 @@ class TimingControllerStep(BlockStep):
         #: the inputs had a gap (lost, or samples skipped): no measurement up to this sample
         self._gap_until: Optional[int] = None
         self._last_k: Optional[int] = None
+        #: one engine cycle in samples at the schedule's speed (the gap hold)
+        self._gap_hold = GAP_HOLD_SAMPLES
+        self._gap_rpm = None
         super().__init__(values, period)
 
     def build(self) -> None:
@@ -499,9 +502,13 @@ class TimingControllerStep(BlockStep):
             d_open = None if d_open is LOST else d_open
             d_close = None if d_close is LOST else d_close
             b_hat = math.nan if b_hat is LOST else b_hat
-            self._gap_until = k + GAP_HOLD_SAMPLES
-        elif last_k is not None and k > last_k + 1:  # samples skipped (a frozen process)
-            self._gap_until = k + GAP_HOLD_SAMPLES
+            self._gap_until = k + self._gap_hold
+        else:
+            if ecu is not None and ecu.rpm != self._gap_rpm:  # (one engine cycle: 120 / rpm)
+                self._gap_rpm = ecu.rpm
+                self._gap_hold = max(1, int(math.ceil(120.0 / (ecu.rpm * period) - 1e-9)))
+            if last_k is not None and k > last_k + 1:  # samples skipped (a frozen process)
+                self._gap_until = k + self._gap_hold
         degraded = self.degraded or None
         if self._gap_until is not None:
             if k <= self._gap_until:  # a gap is no measurement: K and the advances stay
@@ -534,8 +541,9 @@ class TimingControllerStep(BlockStep):
 
 
 #: After a gap in the controller's inputs (an input lost, samples skipped), the measurements
-#: that complete within this many samples are not used (one engine cycle at 1000 rpm: the
-#: cycle the gap fell in yields none; K and the advances stay as they were).
+#: that complete within one engine cycle (``120 / rpm`` s at the schedule's speed; this many
+#: samples, 1000 rpm, before any schedule) are not used: the cycle the gap fell in yields
+#: none, K and the advances stay as they were.
 GAP_HOLD_SAMPLES = 120
 GAP_TEXT = 'a gap in the inputs (lost or skipped samples): no measurement'
 
