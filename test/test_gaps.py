@@ -34,6 +34,9 @@ def test_lockstep_marks_no_cycle_and_real_time_marks_what_the_nodes_counted():
     marked = {f'/ceva/{label}': len(ks) for label, ks in gaps.items()
               if not label.endswith('skipped') and ks}
     assert marked == counted  # the records and the nodes' own counters agree
+    # the hold policy: every late input held a sample at least one sample old
+    ages = report['summary']['held_age_max_samples_by_input']
+    assert set(ages) == {k for k, n in counted.items() if n} and all(a >= 1 for a in ages.values())
     cyc = report['cycles']
     assert report['summary']['cycles_with_late_inputs'] == [
         c['cycle'] for c in cyc if c['late_inputs']]

@@ -227,3 +227,43 @@ def test_a_fault_shorter_than_a_diagnostics_window_is_reported_in_it():
     f.set('tick', 'raised')
     assert f.take_window() == ['tick'] and f.take_window() == ['tick']  # active: every window
     assert f.events == 2
+
+
+def test_a_late_sample_holds_the_newest_one_and_reports_its_age(graph):
+    """
+    The hold policy: at a tick whose input sample has not arrived, the newest one is held.
+
+    The plant, ticked by hand: command samples k and k + 3 arrive, k + 1 and k + 2 do not;
+    ticks k + 2 and k + 3 hold sample k (1 and 2 samples old), and /diagnostics reports 2
+    late samples and the oldest hold, 2 samples.
+    """
+    import time
+    from ceva_ros.ros.codec import JointCodec
+    ctx, ex, nodes = graph
+    plant = PlantEmulatorNode(context=ctx, parameter_overrides=[
+        Parameter('input_timeout_s', value=0.02), Parameter('max_stamp_ahead_s', value=1.0)])
+    nodes.append(plant)
+    plant.group.clock._timer.cancel()
+    fake = [0]
+    plant._steady_ns = lambda: fake[0]
+    codec = JointCodec(('servo_valve',), ('effort',))
+    k = time.time_ns() // TS_NS
+
+    def deliver(k, volts):
+        plant.command._on_raw(codec.pack(*divmod(k * TS_NS, 10 ** 9), (), (), (volts,)))
+
+    def tick(k):
+        fake[0] += TS_NS
+        plant.tick(k, fake[0])
+    deliver(k, 12.0)
+    tick(k + 1)
+    tick(k + 2)  # sample k + 1 is late: k held, 1 sample old
+    tick(k + 3)  # k + 2 too: k held, 2 samples old
+    assert plant.command.value == 12.0 and plant.command.value_sample == k
+    deliver(k + 3, 6.0)
+    tick(k + 4)
+    assert plant.command.value == 6.0
+    assert (plant.command.late, plant.command.held_age_max) == (2, 2)
+    values = {kv.key: kv.value for kv in plant.diagnostic_status().values}
+    assert values['late servo/command'] == '2'
+    assert values['held_age_max servo/command'] == '2'

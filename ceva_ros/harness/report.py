@@ -172,6 +172,9 @@ def timing(diag: Dict[str, List[Dict[str, str]]]) -> Dict[str, Dict[str, Any]]:
             'late_samples': int(last.get('late_samples', 0)),
             'late_by_input': {key[len('late '):]: int(v) for key, v in last.items()
                               if key.startswith('late ') and key != 'late_ticks'},
+            'held_age_max_by_input': {key[len('held_age_max '):]: int(v)
+                                      for key, v in last.items()
+                                      if key.startswith('held_age_max ')},
             'period_dev_p99_ms': max(p99[1:] or p99),
             'inputs_refused': int(last.get('inputs_refused', 0)),
             'faults': last.get('faults', ''),
@@ -195,6 +198,10 @@ def report(scenario, reference, cyc: List[Dict[str, Any]], tr: Dict[str, Any],
         'missing_samples': tr['missing'],
         'late_samples': sum(late.values()),
         'late_samples_by_input': late,
+        # (the hold policy: at a late sample the newest one before is held; how old it got)
+        'held_age_max_samples_by_input': {
+            f'{node} {topic}': n for node, t in tim.items()
+            for topic, n in t.get('held_age_max_by_input', {}).items() if n},
         'skipped_samples': max((t['skipped_samples'] for t in tim.values()), default=0),
     })
     if any('late_inputs' in c for c in cyc):

@@ -109,6 +109,7 @@ class InputSnapshot:
     local: bool
     refused: Tuple[Tuple[str, int], ...]
     late: int
+    held_age_max: int
     latency_p99_run_ms: float
     latency_window_ns: Tuple[int, ...]
     fresh: Optional[bool]
@@ -184,6 +185,7 @@ def node_status(snap: NodeSnapshot) -> DiagnosticStatus:
             values.append((f'refused {inp.topic}: {reason}', str(n)))
         if not inp.local:
             values.append((f'late {inp.topic}', str(inp.late)))
+            values.append((f'held_age_max {inp.topic}', str(inp.held_age_max)))
             values.append((f'latency_p99_ms_run {inp.topic}', f'{inp.latency_p99_run_ms:.3f}'))
             lat = sorted(inp.latency_window_ns)
             if lat:

@@ -75,6 +75,9 @@ class Input:
         self.ahead_ns = 0
         self.accepted = 0
         self.late = 0
+        #: the oldest a held sample was (samples): at a late tick the newest sample before is
+        #: held, ``k - 1 - its stamp`` old (the hold policy, docs/your-controller.md)
+        self.held_age_max = 0
         #: the group's sample-log list of this input's late samples (None: not recorded)
         self.gap_record = None
         #: Cross-process: one-hop latencies (ns) since the last diagnostics window, of the run.
@@ -304,6 +307,9 @@ class Input:
                 self._arrived.append(self.value_sample)
         if self._taken is not None and self._taken != want and not self.local:
             self.late += 1
+            age = want - self.value_sample
+            if age > self.held_age_max:
+                self.held_age_max = age
             if self.gap_record is not None:
                 self.gap_record(k)
         if monitor is not None:
@@ -330,8 +336,8 @@ class Input:
         lat, self.latency_ns = tuple(self.latency_ns), []
         return InputSnapshot(
             topic=self.topic.name, local=self.local, refused=tuple(sorted(self.refused.items())),
-            late=self.late, latency_p99_run_ms=self.latency_hist.percentile_ms(0.99),
-            latency_window_ns=lat,
+            late=self.late, held_age_max=self.held_age_max,
+            latency_p99_run_ms=self.latency_hist.percentile_ms(0.99), latency_window_ns=lat,
             fresh=self._mode.freshness(self, now_steady_ns),
             stale_events=self.stale_events)
 
