@@ -225,6 +225,9 @@ def test_a_pulse_draws_the_swept_volume_and_energy_is_supply_times_volume():
     (['--engine', '4x4', '--mode', 'offline', '--timing', 'intake=600:500@0.1'], 'after'),
     (['--engine', '2x2', '--mode', 'offline', '--engine-config', '/nonexistent/e.yaml'],
      'No such file'),
+    (['--engine', '2x2', '--mode', 'offline', '--fault-valve', 'cyl1_intake1'], 'give both'),
+    (['--engine', '2x2', '--mode', 'offline', '--node', 'timing_controller=x.py:C'],
+     'not with --engine'),
 ])
 def test_engine_mistakes_are_one_line(argv, says, capsys):
     code = cli.main(['run', '--cycles', '2', *argv])
@@ -249,3 +252,25 @@ def test_engine_report_from_the_command_line(tmp_path, capsys):
     assert rep['engine']['spec'] == '2x2' and rep['engine']['changes'][0]['kind'] == 'deactivate'
     assert len(rep['valves']['cyl2_intake1']['cycles']) < 4
     assert 'cyl2_exhaust1' in capsys.readouterr().out
+
+
+def test_a_fault_on_one_valve_affects_that_valve_only_and_is_named():
+    """A stuck-open close detector on cyl2_intake1: its monitors name it, the others run on."""
+    from ceva_ros.core.faults import load_faults
+    sc = Scenario(cycles=10, controller='improved', oil_temp_c=20.0)
+    fault = load_faults('- {fault: detector_stuck_open, target: close_detector, start_s: 0.4, '
+                        'duration_s: 0.5}')
+    plain = EngineBench(sc, '2x2', EngineConfig()).run()
+    eng = EngineBench(sc, '2x2', EngineConfig(), faults={'cyl2_intake1': fault}).run()
+    rep = eng.report(3)
+    assert rep['engine']['valves_with_monitor_events'] == ['cyl2_intake1']
+    names = {e['name'] for e in rep['valves']['cyl2_intake1']['monitor_events']
+             if e['event'] == 'raised'}
+    assert 'close_detector_stuck_open' in names
+    assert all(e['valve'] == 'cyl2_intake1' for e in rep['engine']['monitor_events'])
+    for name in ('cyl1_intake1', 'cyl1_exhaust1', 'cyl2_exhaust1'):
+        got, ref = eng.valve_cycles(name), plain.valve_cycles(name)
+        assert len(got) == len(ref) == 10
+        assert all(_same(r[k], q[k]) for r, q in zip(got, ref) for k in KEYS)
+    with pytest.raises(EngineError, match='not a valve'):
+        EngineBench(sc, '2x2', faults={'cyl3_intake1': fault})

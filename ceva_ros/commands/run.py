@@ -82,6 +82,9 @@ def add_parser(sub):
                         'their next cycle on (repeatable)')
     e.add_argument('--activate', action='append', default=[], metavar='CYL@S',
                    help='fire cylinder CYL again from S seconds on (repeatable)')
+    e.add_argument('--fault-valve', metavar='VALVE',
+                   help='with --faults: inject them into this valve only (e.g. cyl2_intake1); '
+                        'every valve runs its monitors')
     e.add_argument('--timing', action='append', default=[], metavar='TARGET=OPEN:CLOSE@S',
                    help='from S seconds on, open and close the valves of TARGET (intake, '
                         'exhaust or a valve name, e.g. cyl2_intake1) at these crank degrees '
@@ -190,7 +193,15 @@ def _engine(args, sc, settle) -> int:
         changes = [parse_change(kind, text) for kind, texts in (
             ('deactivate', args.deactivate), ('activate', args.activate),
             ('timing', args.timing)) for text in texts]
-        bench = EngineBench(sc, layout, config, changes)
+        faults = None
+        if args.faults:
+            from ceva_ros.core.faults import load_faults
+            try:
+                faults = {args.fault_valve: load_faults(args.faults)}
+            except (ValueError, OSError) as exc:
+                print(f'ceva-bench run: --faults {args.faults}: {exc}', file=sys.stderr)
+                return 2
+        bench = EngineBench(sc, layout, config, changes, faults=faults)
     except EngineError as exc:
         print(f'ceva-bench run: {exc}', file=sys.stderr)
         return 2
@@ -237,6 +248,9 @@ def print_engine_report(report, out=None) -> None:
               f'{_fmt(s.get("closing_error_ms_max", math.nan)):>17} '
               f'{s.get("final_K", 0):2d} {_fmt(s.get("final_b_hat", math.nan), 1):>7} '
               f'{_fmt(energy, 2):>9}', file=out)
+    raised = report['engine'].get('valves_with_monitor_events')
+    if raised is not None:
+        print(f'\nmonitors raised faults on: {", ".join(raised) or "no valve"}', file=out)
     e = report['engine']['summary']
     print('\nengine summary (settled cycles):', file=out)
     for key in ('opening_error_ms_max', 'closing_error_ms_max', 'events_missing',
@@ -304,17 +318,21 @@ def run(args) -> int:
         domain = checks.run_arguments(args)
         engine_only = [opt for opt, given in (
             ('--engine-config', args.engine_config), ('--deactivate', args.deactivate),
-            ('--activate', args.activate), ('--timing', args.timing)) if given]
+            ('--activate', args.activate), ('--timing', args.timing),
+            ('--fault-valve', args.fault_valve)) if given]
         if args.engine is None and engine_only:
             raise checks.UsageError(f'{engine_only[0]}: needs --engine CxV')
         if args.engine is not None:
             if args.mode != 'offline':
                 raise checks.UsageError('--engine: runs offline only so far (add --mode '
                                         'offline); the node graph carries one valve')
-            for opt, given in (('--faults', args.faults), ('--node', args.node),
-                               ('-p', args.param), ('--params-file', args.params_file)):
+            for opt, given in (('--node', args.node), ('-p', args.param),
+                               ('--params-file', args.params_file)):
                 if given:
                     raise checks.UsageError(f'{opt}: not with --engine (docs/engine.md)')
+            if bool(args.faults) != bool(args.fault_valve):
+                raise checks.UsageError('--faults and --fault-valve: with --engine, give both '
+                                        '(the faults go into that valve only)')
         if args.mode == 'offline':
             for opt, given in (('--record', args.record), ('--external', args.external),
                                ('--live', args.live is not None)):

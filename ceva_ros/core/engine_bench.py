@@ -24,7 +24,7 @@ hydraulic energy of every engine cycle (what every valve's supply delivered with
 from dataclasses import replace
 import math
 import re
-from typing import Any, Dict, List, NamedTuple, Optional, Sequence
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence
 
 from ceva_ros.core.bench import Bench, reference_for
 from ceva_ros.core.ecu import EcuConfig
@@ -32,6 +32,7 @@ from ceva_ros.core.engine import (check_timing, default_firing_order, engine_val
                                   EngineError, EngineLayout, KINDS, valve_ecu_config, ValveEcu,
                                   ValveSpec)
 from ceva_ros.core.evaluation import summarize
+from ceva_ros.core.faults import Fault
 from ceva_ros.core.plant import PlantParams
 from ceva_ros.core.scenario import Scenario
 from ceva_ros.core.steps import EcuTimingGeneratorStep
@@ -125,11 +126,14 @@ class EngineBench:
     :class:`ceva_ros.core.engine.EngineLayout` (or its spec text, ``'4x4'``); ``config`` an
     :class:`ceva_ros.core.engine.EngineConfig`; ``changes`` the run-time
     :class:`EngineChange` list (checked before anything runs: a refused one raises
-    :class:`ceva_ros.core.engine.EngineError`).
+    :class:`ceva_ros.core.engine.EngineError`); ``faults`` valve name -> the
+    :class:`ceva_ros.core.faults.Fault` s injected into that valve's bench only (every valve
+    then runs its monitors; the report lists what they raised, naming the valve).
     """
 
     def __init__(self, scenario: Scenario, layout, config: Optional[EngineConfig] = None,
-                 changes: Sequence[EngineChange] = ()):
+                 changes: Sequence[EngineChange] = (),
+                 faults: Optional[Mapping[str, Sequence[Fault]]] = None):
         if isinstance(layout, str):
             layout = EngineLayout.parse(layout)
         self.layout = layout
@@ -140,6 +144,14 @@ class EngineBench:
         self.reference = reference_for(scenario)  # (the nominal valve's: the desired events)
         nominal = _nominal_plant(scenario)
         self.benches: Dict[str, Bench] = {}
+        faults = dict(faults or {})
+        unknown = sorted(set(faults) - {v.name for v in self.valves})
+        if unknown:
+            raise EngineError(f'faults on {unknown[0]}: not a valve of the engine '
+                              f'({self.valves[0].name} .. {self.valves[-1].name})')
+        #: with faults on some valve, every valve runs its monitors (those of the others must
+        #: stay silent)
+        self.monitored = bool(faults)
         for v in self.valves:
             sc = replace(scenario, oil_temp_c=scenario.oil_temp_c + v.oil_offset_c,
                          ramp_to_c=None if scenario.ramp_to_c is None
@@ -149,7 +161,8 @@ class EngineBench:
                 return ValveEcuStep(values, period, v)
             self.benches[v.name] = Bench(
                 sc, reference=self.reference, steps={'ecu_timing_generator': ecu},
-                params={'plant_emulator': v.plant_values(nominal)})
+                params={'plant_emulator': v.plant_values(nominal)},
+                faults=list(faults.get(v.name, ())) if self.monitored else None)
         self.supply_pa = {v.name: nominal['supply_pressure_pa'] * v.scale.get(
             'supply_pressure_pa', 1.0) for v in self.valves}
         self.changes = sorted(changes, key=lambda c: c.time_s)
@@ -308,6 +321,7 @@ class EngineBench:
         cycle_s = 120.0 / self.scenario.rpm
         start = self.ecu_config.start_offset_s
         missing = 0
+        monitor_events: List[Dict[str, Any]] = []
         for v in self.valves:
             rows = self.valve_cycles(v.name)
             summary = summarize(rows, settle)
@@ -318,12 +332,17 @@ class EngineBench:
             missing += summary.get('opening_events_missing', 0) + summary.get(
                 'closing_events_missing', 0)
             energy += self._cycle_energy(v.name, start, cycle_s, len(energy))
+            events = [dict(e, valve=v.name) for e in self.benches[v.name].monitor_events()]
+            monitor_events.extend(events)
             valves[v.name] = {
                 'cylinder': v.cylinder, 'kind': v.kind, 'phase_deg': v.phase_deg,
                 'open_deg': v.open_deg, 'close_deg': v.close_deg,
                 'spread': dict(v.scale), 'oil_offset_c': v.oil_offset_c,
                 'supply_pressure_pa': self.supply_pa[v.name],
                 'cycles': rows, 'summary': summary}
+            if self.monitored:
+                valves[v.name]['faults'] = [f.to_entry() for f in self.benches[v.name].faults]
+                valves[v.name]['monitor_events'] = events
         settled = energy[settle:] if len(energy) > settle else energy
         per_cycle = float(np.mean(settled)) if len(settled) else math.nan
         order = self.config.firing_order or None
@@ -342,4 +361,8 @@ class EngineBench:
                 'energy_per_engine_cycle_j_by_cycle': [float(e) for e in energy],
             },
         }
+        if self.monitored:  # (what the monitors raised, naming the valve, in time order)
+            engine['monitor_events'] = sorted(monitor_events, key=lambda e: (e['k'], e['valve']))
+            engine['valves_with_monitor_events'] = sorted({e['valve'] for e in monitor_events
+                                                           if e['event'] == 'raised'})
         return {'scenario': self.scenario.to_dict(), 'engine': engine, 'valves': valves}
