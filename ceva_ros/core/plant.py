@@ -640,10 +640,11 @@ class CevaPlant:
         return out
 
 
-#: A valve held on a stop whose chamber pressures moved less than this in a sample (Pa: a
-#: tenth of the Newton tolerance of :mod:`ceva_ros.core.hydraulics`) and whose spool is within
-#: QUIET_SPOOL of its target is at rest (:attr:`PlantState.quiet`).
-QUIET_PA = 0.01
+#: A valve held on a stop whose chamber pressures moved less than this in a sample (Pa: the
+#: Newton tolerance of :mod:`ceva_ros.core.hydraulics`, below which a change is the solver's
+#: own noise) and whose spool is within QUIET_SPOOL of its target is at rest
+#: (:attr:`PlantState.quiet`).
+QUIET_PA = 0.1
 QUIET_SPOOL = 1e-12
 _EVENTS_INIT = np.array([math.nan, math.nan, math.nan, 0.0, math.nan, math.nan, 0.0, 0.0,
                          0.0, 0.0])
