@@ -504,3 +504,15 @@ def test_echo_of_corrupt_bytes_gives_one_line(context, capfd):
         node.destroy_node()
     assert rc == 1
     one_line(err, '/cli_errors/garbage', 'cannot be decoded', 'sensor_msgs/msg/JointState')
+
+
+def test_the_experiment_command_names_every_experiment_without_importing_them():
+    """Its choices are ``ceva_ros.experiments``'s (named in the command: a light import)."""
+    from ceva_ros.commands import experiment
+    from ceva_ros.experiments import PLANS, SWEEP_CONTROLLERS
+    assert experiment.NAMES == tuple(PLANS)
+    assert experiment.CONTROLLERS == tuple(SWEEP_CONTROLLERS)
+    code = ('import sys; import ceva_ros.cli as c; c.build_parser(); '
+            'print(any(m.startswith(("matplotlib", "ceva_ros.experiments")) for m in sys.modules))')
+    out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert out.stdout.strip() == 'False', out.stderr
