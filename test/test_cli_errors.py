@@ -512,7 +512,7 @@ def test_the_experiment_command_names_every_experiment_without_importing_them():
     from ceva_ros.experiments import PLANS, SWEEP_CONTROLLERS
     assert experiment.NAMES == tuple(PLANS)
     assert experiment.CONTROLLERS == tuple(SWEEP_CONTROLLERS)
-    code = ('import sys; import ceva_ros.cli as c; c.build_parser(); '
-            'print(any(m.startswith(("matplotlib", "ceva_ros.experiments")) for m in sys.modules))')
+    code = ('import sys; import ceva_ros.cli as c; c.build_parser(); print(any('
+            'm.startswith(("matplotlib", "ceva_ros.experiments")) for m in sys.modules))')
     out = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
     assert out.stdout.strip() == 'False', out.stderr
