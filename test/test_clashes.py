@@ -7,9 +7,11 @@ publisher on a 1 kHz wire and a second node with the same name raise faults on /
 that clear when the other one is gone.
 """
 
+import os
 import re
 import subprocess
 import sys
+import time
 
 from ceva_ros.cli import main
 from ceva_ros.core.bench import Scenario
@@ -128,14 +130,24 @@ while True:
 """
 
 
+def _writer(procs, profile=True):
+    """Start a process that writes /ghost/valve/state (``profile``: config/fastdds.xml's lease)."""
+    env = dict(os.environ)
+    if not profile:  # (Fast DDS's own 20 s lease: the ghost stays while the test looks)
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = ''
+    procs.append(subprocess.Popen([sys.executable, '-c', _WRITER], env=env,
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    return procs[-1]
+
+
 def test_a_killed_predecessor_is_no_second_publisher(context):
     """
     A writer SIGKILLed and started again: its ghost stays in discovery, but is not counted.
 
-    The graph shows two publishers of ``valve/state`` (the dead one until its lease of
-    ``config/fastdds.xml`` runs out, 3 s) while the restarted one runs: the detector raises no
-    ``second_publisher`` meanwhile, the ghost is gone within 10 s, and a second live writer
-    then is the fault as before.
+    The writers run with Fast DDS's default 20 s lease, so the graph shows two publishers of
+    ``valve/state`` (the dead one and its successor) for as long as the test looks: the
+    detector raises no ``second_publisher`` meanwhile (it traces the dead one to its process),
+    and a second live writer then is the fault as before.
     """
     from ceva_ros.nodes.detector import DetectorNode
     ex = EventsExecutor(context=context)
@@ -143,30 +155,50 @@ def test_a_killed_predecessor_is_no_second_publisher(context):
         Parameter('diagnostics_period_s', value=0.1), Parameter('input_timeout_s', value=1.0)])
     sub = det.inputs['valve_state'].subscription
     procs = []
-
-    def start():
-        procs.append(subprocess.Popen([sys.executable, '-c', _WRITER],
-                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
     try:
         ex.add_node(det)
-        start()
+        first = _writer(procs, profile=False)
         assert spin_until(ex, lambda: sub.get_publisher_count() == 1, 20.0)
-        procs[0].kill()
-        procs[0].wait()
-        start()
-        seen_two = spin_until(ex, lambda: sub.get_publisher_count() == 2, 20.0)
+        first.kill()
+        first.wait()
+        _writer(procs, profile=False)
+        assert spin_until(ex, lambda: sub.get_publisher_count() == 2, 20.0), \
+            'the restarted writer was not seen beside the ghost'
         raised = []
-        while sub.get_publisher_count() == 2:  # the ghost and its successor
+        for _ in range(15):  # 1.5 s: 15 diagnostics periods with the ghost in the graph
             spin_until(ex, lambda: False, 0.1)
             raised.append('second_publisher' in det.faults.active)
-        assert seen_two and raised, 'the restarted writer was not seen beside the ghost'
-        assert not any(raised), det.faults.active.get('second_publisher')
-        assert spin_until(ex, lambda: sub.get_publisher_count() == 1, 10.0)
-        start()  # a second live writer
+        assert sub.get_publisher_count() == 2 and not any(raised), \
+            det.faults.active.get('second_publisher')
+        _writer(procs, profile=False)  # a second live writer
         assert spin_until(ex, lambda: 'second_publisher' in det.faults.active, 10.0)
     finally:
         ex.shutdown(timeout_sec=1.0)
         det.destroy_node()
+        for p in procs:
+            p.kill()
+            p.wait()
+
+
+def test_a_killed_writer_leaves_discovery_within_the_profile_s_lease(context):
+    """config/fastdds.xml: a SIGKILLed writer is out of the graph about 3 s after its death."""
+    from rclpy.node import Node
+    ex = EventsExecutor(context=context)
+    node = Node('lease_probe', context=context)
+    ex.add_node(node)
+    procs = []
+    try:
+        p = _writer(procs)
+        assert spin_until(ex, lambda: node.count_publishers('/ghost/valve/state') == 1, 20.0)
+        p.kill()
+        p.wait()
+        t0 = time.monotonic()
+        assert spin_until(ex, lambda: node.count_publishers('/ghost/valve/state') == 0, 15.0)
+        gone = time.monotonic() - t0
+        assert 2.0 < gone < 8.0, f'gone after {gone:.1f} s (lease 3 s; Fast DDS default 20 s)'
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
         for p in procs:
             p.kill()
             p.wait()

@@ -141,13 +141,12 @@ def test_plant_deenergises_when_commands_stop(graph):
     assert spin_until(ex, lambda: not plant.faults.active, 5.0)
 
 
-def test_a_stall_of_the_receiver_itself_is_not_a_lost_command(graph):
+def _hand_ticked_plant(graph):
     """
-    Stale needs input_timeout_s of wall time *and* of the node's own ticks without a message.
+    Return a plant emulator ticked by hand on a fake steady clock (no executor).
 
-    The plant is ticked by hand on a fake steady clock (no executor): after a 60 ms freeze of
-    its own process (one late tick) the command is still fresh; 21 ticks without a command
-    later it is stale and the servo is de-energised.
+    Returns ``(plant, fake, deliver, k)``: ``fake[0]`` its steady ns, ``deliver(k, volts)``
+    hands it a raw command stamped ``k``, ``k`` the wall clock's sample now.
     """
     import time
     from ceva_ros.ros.codec import JointCodec
@@ -159,10 +158,24 @@ def test_a_stall_of_the_receiver_itself_is_not_a_lost_command(graph):
     fake = [0]
     plant._steady_ns = lambda: fake[0]
     codec = JointCodec(('servo_valve',), ('effort',))
-    k = time.time_ns() // TS_NS
+
+    def deliver(k, volts):
+        plant.command._on_raw(codec.pack(*divmod(k * TS_NS, 10 ** 9), (), (), (volts,)))
+    return plant, fake, deliver, time.time_ns() // TS_NS
+
+
+def test_a_stall_of_the_receiver_itself_is_not_a_lost_command(graph):
+    """
+    Stale needs input_timeout_s of wall time *and* of the node's own ticks without a message.
+
+    The plant is ticked by hand on a fake steady clock (no executor): after a 60 ms freeze of
+    its own process (one late tick) the command is still fresh; 21 ticks without a command
+    later it is stale and the servo is de-energised.
+    """
+    plant, fake, send, k = _hand_ticked_plant(graph)
 
     def deliver(k):
-        plant.command._on_raw(codec.pack(*divmod(k * TS_NS, 10 ** 9), (), (), (12.0,)))
+        send(k, 12.0)
 
     deliver(k)
     plant.tick(k + 1, fake[0])
@@ -237,20 +250,7 @@ def test_a_late_sample_holds_the_newest_one_and_reports_its_age(graph):
     ticks k + 2 and k + 3 hold sample k (1 and 2 samples old), and /diagnostics reports 2
     late samples and the oldest hold, 2 samples.
     """
-    import time
-    from ceva_ros.ros.codec import JointCodec
-    ctx, ex, nodes = graph
-    plant = PlantEmulatorNode(context=ctx, parameter_overrides=[
-        Parameter('input_timeout_s', value=0.02), Parameter('max_stamp_ahead_s', value=1.0)])
-    nodes.append(plant)
-    plant.group.clock._timer.cancel()
-    fake = [0]
-    plant._steady_ns = lambda: fake[0]
-    codec = JointCodec(('servo_valve',), ('effort',))
-    k = time.time_ns() // TS_NS
-
-    def deliver(k, volts):
-        plant.command._on_raw(codec.pack(*divmod(k * TS_NS, 10 ** 9), (), (), (volts,)))
+    plant, fake, deliver, k = _hand_ticked_plant(graph)
 
     def tick(k):
         fake[0] += TS_NS

@@ -146,6 +146,8 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
     """
     tie_to_parent()  # SIGTERM (the way out below) when the process that started this one dies
     apply_defaults()  # LOCALHOST discovery, the Fast DDS profile (docs/networking.md)
+    import faulthandler
+    faulthandler.enable()  # a crash in C (the DDS library, say) leaves its traceback on stderr
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
     prog = prog or os.path.basename(sys.argv[0] or 'ceva_ros')
@@ -230,8 +232,9 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
                 executor.spin_until_future_complete(stopped, timeout_sec=0.25)
         return 0
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+        # (the stop handler stays until the end: a second SIGTERM or SIGINT during the way out,
+        # the parent's death after a stop, say, must not kill the process before its sample
+        # log's last chunk is written)
         for g in groups:  # what the sample logs hold, before anything is torn down
             try:
                 g.close_log()
@@ -245,3 +248,5 @@ def run_node(node_factory: Callable[..., Any], args: Optional[List[str]] = None,
             except Exception:  # pragma: no cover - tear-down never raises
                 pass
         rclpy.try_shutdown(context=context)
+        for s, h in old.items():
+            signal.signal(s, h)
