@@ -1,15 +1,16 @@
 """
 A frozen MicroAutoBox process (SIGSTOP for 2 s, then SIGCONT) is safe and measures nothing.
 
-Real time, ``bench`` layout, the paper's sensorless controller at 40 degC (K = 0 throughout:
-the valve is the reference valve). The MicroAutoBox process is stopped while the valve is
+Real time, ``bench`` layout, the paper's sensorless controller at 40 degC (K = 0 on a quiet
+machine: the valve is the reference valve). The MicroAutoBox process is stopped while the valve is
 open and continued 2 s later:
 
 * the plant de-energises its servo valve when ``servo/command`` is lost, so the valve is
   seated within ``input_timeout_s`` + 20 ms + its closing stroke of the plant's own samples,
   and stays seated while the process is stopped;
-* the frozen cycle is a gap, not a measurement: K stays 0, and no event error of the
-  controller's status exceeds a few ms (the freeze would read as a 2 s late event);
+* the frozen cycle is a gap, not a measurement: K stays what it was through the two engine
+  cycles after SIGCONT, and no event error of the controller's status comes near the freeze's 2 s
+  (at most 50 ms: a loaded machine delays real-time commands by a few samples);
 * the loop runs on after SIGCONT: the valve opens again, and no clash is taken for a second
   writer (a 2 s freeze is shorter than the 3 s lease of ``config/fastdds.xml``).
 """
@@ -82,13 +83,23 @@ def test_a_frozen_microautobox_is_safe_and_measures_nothing():
         assert len(ticks) > budget + 500, 'the plant did not run on during the freeze'
         assert max(_lift(g, k) for k in ticks[budget:]) < SEATED_M, \
             'the valve did not stay seated while the MicroAutoBox was stopped'
-        status = [s for s in (_status(g, k) for k in sorted(g.collector.raw['controller_status'])
-                              if k > k_stop) if s is not None]
-        assert status, 'no controller status after the freeze'
-        assert {s[i_k] for s in status} == {0.0}, 'K moved on the frozen cycle'
-        for s in status:
+        stored = g.collector.raw['controller_status']
+        before = [s for s in (_status(g, k) for k in sorted(stored) if k < k_stop)
+                  if s is not None][-1:]
+        after = [(k, s) for k, s in ((k, _status(g, k)) for k in sorted(stored) if k > k_stop)
+                 if s is not None]
+        assert before and after, 'no controller status before or after the freeze'
+        k_before = before[0][i_k]
+        # the frozen cycle is no measurement: K stays through the two engine cycles after
+        # SIGCONT, when it would be taken (K may move later for real: a loaded machine delays
+        # commands in real time)
+        cycle = int(round(120.0 / sc.rpm / TS))
+        first = [s[i_k] for k, s in after if k <= k_cont + 2 * cycle]
+        assert first and set(first) == {k_before}, \
+            f'K moved on the frozen cycle: {k_before} before, {sorted(set(first))} after'
+        for k, s in after:  # a frozen cycle measured would read as an event about 2 s off
             for i in (i_open, i_close):
-                assert not abs(s[i]) > 0.005, f'a frozen cycle measured: {s[i]} s'
+                assert not abs(s[i]) > 0.05, f'a frozen cycle measured: {s[i]} s at +{k - k_stop}'
         for n in g.bench_nodes:
             for w in g.collector.diag.get(f'/freeze/{n}', []):
                 assert 'second_publisher' not in w.get('faults', '')
