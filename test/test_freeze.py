@@ -77,11 +77,20 @@ def test_a_frozen_microautobox_is_safe_and_measures_nothing():
         k_cont = _now_k()
         assert _opened_since(g, k_cont, 10.0), 'the loop did not run on after SIGCONT'
         spin_until(g.executor, lambda: False, 2.0)  # some cycles after the freeze
-        store = g.collector.raw['valve_state']
-        ticks = [k for k in range(k_stop + 1, k_cont) if k in store]
+        # the plant's samples: its own record (the group's sample log, by sample), and what
+        # the harness saw live (a loaded machine may stall the observer, not the plant)
+        g.logs.update()
+        own = {k: v[0][0] for k, v in g.data().get('valve_state', {}).items() if v[0]}
+        seen = {k: _lift(g, k) for k in g.collector.raw['valve_state']}
+        assert own, 'no record of the plant'
+        lifts = {**seen, **own}
+        ticks = [k for k in range(k_stop + 1, k_cont) if lifts.get(k) is not None]
         budget = int((TIMEOUT_S + 0.02 + CLOSING_S) / TS)
-        assert len(ticks) > budget + 500, 'the plant did not run on during the freeze'
-        assert max(_lift(g, k) for k in ticks[budget:]) < SEATED_M, \
+        diag = [(w.get('ticks'), w.get('skipped_samples')) for w in
+                g.collector.diag.get('/freeze/plant_emulator', [])]
+        assert len(ticks) > budget + 500, \
+            f'the plant did not run on during the freeze: {len(ticks)} samples seen; {diag}'
+        assert max(lifts[k] for k in ticks[budget:]) < SEATED_M, \
             'the valve did not stay seated while the MicroAutoBox was stopped'
         stored = g.collector.raw['controller_status']
         before = [s for s in (_status(g, k) for k in sorted(stored) if k < k_stop)
