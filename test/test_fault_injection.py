@@ -156,7 +156,9 @@ def test_a_crash_in_the_scenario_kills_and_restarts_the_process(tmp_path):
     path = tmp_path / 'crash.yaml'
     path.write_text('- {fault: crash, target: damping_identifier, start_s: 0.3, '
                     'duration_s: 0.3}\n')
-    sc = Scenario(oil_temp_c=40.0, cycles=10, controller='open-loop')
+    # (30 cycles, 3.6 s: a loaded machine may run the harness's crash schedule a second late,
+    # and the kill and the restart must still fall inside the run's samples)
+    sc = Scenario(oil_temp_c=40.0, cycles=30, controller='open-loop')
     with Graph(sc, 'realtime', 'each', namespace='/fc', faults_file=str(path),
                watch=('b_hat',)) as g:
         g.run()
