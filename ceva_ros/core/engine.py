@@ -332,6 +332,8 @@ class ValveEcu:
         #: first cycle (a cylinder at phase 540 opening at 350: at 170 of cycle 0)
         self.wrap_deg = 720.0 * math.floor((self.phase_deg + self.timing[0]) / 720.0)
         self._cycle_s = 120.0 / config.rpm
+        #: each engine cycle's start (s), summed cycle by cycle as the one-valve ECU does
+        self._starts = [config.start_offset_s]
         #: changes (from_cycle, (open_deg, close_deg)) and (from_cycle, active), in order
         self._timings: List[Tuple[int, Tuple[float, float]]] = [(0, self.timing)]
         self._actives: List[Tuple[int, bool]] = [(0, True)]
@@ -375,8 +377,7 @@ class ValveEcu:
                 half_up((start + (base + c) / 720.0 * cyc) / ts))
 
     def _engine_start(self, n: int) -> float:
-        # the engine cycle's start, summed cycle by cycle as the one-valve ECU does
-        starts = self.__dict__.setdefault('_starts', [self.config.start_offset_s])
+        starts = self._starts
         while len(starts) <= n:
             starts.append(starts[-1] + self._cycle_s)
         return starts[n]

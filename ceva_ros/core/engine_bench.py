@@ -268,15 +268,21 @@ class EngineBench:
         return self
 
     # -- results -------------------------------------------------------------------------------
+    def _supplied(self, name: str):
+        """
+        Return valve ``name``'s supplied oil summed over its samples, its first sample and count.
+
+        ``(cum, k0, n)``: ``cum[i]`` is the volume the supply gave in the first ``i`` samples
+        (sample ``k`` holds what it gave over ``[k - 1, k] Ts``).
+        """
+        rows = self.benches[name]._rows
+        vols = np.fromiter((r[1].supplied_volume_m3 for r in rows), float, len(rows))
+        return np.concatenate(([0.0], np.cumsum(vols))), (rows[0][0] if rows else 0), len(rows)
+
     def valve_cycles(self, name: str) -> List[Dict[str, Any]]:
         """Return valve ``name``'s per-cycle rows (see the module docstring)."""
-        bench = self.benches[name]
-        rows = bench.cycles()
-        vols = np.fromiter((r[1].supplied_volume_m3 for r in bench._rows), float,
-                           len(bench._rows))
-        cum = np.concatenate(([0.0], np.cumsum(vols)))
-        ks = [r[0] for r in bench._rows]
-        k0 = ks[0] if ks else 0
+        rows = self.benches[name].cycles()
+        cum, k0, n = self._supplied(name)
         ts = self.Ts
         end = self.window_end_s()
         out = []
@@ -286,8 +292,8 @@ class EngineBench:
             if r['desired_open_event_s'] - self.reference.opening_time_s >= end - 1e-9:
                 break
             a = opens[i] + 1 - k0  # the plant integrates the command of k over [k, k + 1]
-            b = (opens[i + 1] + 1 - k0) if i + 1 < len(rows) else len(vols)
-            vol = float(cum[min(b, len(vols))] - cum[min(a, len(vols))])
+            b = (opens[i + 1] + 1 - k0) if i + 1 < len(rows) else n
+            vol = float(cum[min(b, n)] - cum[min(a, n)])
             r = dict(r, desired_opening_s=r['desired_open_event_s'],
                      opening_s=r['opening_event_s'],
                      desired_closing_s=r['desired_close_event_s'],
@@ -298,14 +304,10 @@ class EngineBench:
 
     def _cycle_energy(self, name: str, start: float, cycle_s: float, n: int) -> np.ndarray:
         """Return valve ``name``'s hydraulic energy in each of the first ``n`` engine cycles."""
-        bench = self.benches[name]
-        vols = np.fromiter((r[1].supplied_volume_m3 for r in bench._rows), float,
-                           len(bench._rows))
-        cum = np.concatenate(([0.0], np.cumsum(vols)))
-        k0 = bench._rows[0][0] if bench._rows else 0
+        cum, k0, count = self._supplied(name)
         # sample k holds what the supply gave over [k - 1, k] Ts: cycle c is (k_c, k_c+1]
         ks = [int(round((start + c * cycle_s) / self.Ts)) for c in range(n + 1)]
-        idx = np.clip(np.array(ks) + 1 - k0, 0, len(vols))
+        idx = np.clip(np.array(ks) + 1 - k0, 0, count)
         return np.diff(cum[idx]) * self.supply_pa[name]
 
     def report(self, settle: int = 0) -> Dict[str, Any]:
