@@ -15,12 +15,14 @@ import sys
 from ceva_ros.core.sensors import DETECTOR_SPECS
 from ceva_ros.ros.base_node import JointOutput, run_node
 from ceva_ros.ros.codec import TimeReferenceCodec
-from ceva_ros.ros.signals import parse_command, parse_valve_lift
+from ceva_ros.ros.signals import (
+    detector_bus_value, detector_state_values, parse_command, parse_valve_lift)
 from ceva_ros.ros.stepnode import channel_writer, StepNode
+from ceva_ros.ros.topics import DETECTOR_STATE_CHANNELS
 from rclpy.parameter import Parameter
 
-#: The channels of ``<kind>_detector/state`` the node writes, in this order.
-STATE_CHANNELS = ('contact', 'elapsed_s', 'count', 'missed', 'event')
+#: The channels of ``<kind>_detector/state`` the node writes, in this order (the topic's).
+STATE_CHANNELS = DETECTOR_STATE_CHANNELS
 
 
 class DetectorNode(StepNode):
@@ -74,9 +76,8 @@ class DetectorNode(StepNode):
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: the detector's step on the previous sample's lift and command (eq 15)."""
         out = self.step.step(k, t, self.Ts, self.step_inputs(), self.step_outputs)
-        self.write_state((1.0 if out.contact else 0.0, out.elapsed_s if out.count > 0 else 0.0,
-                          float(out.count), float(out.missed), 1.0 if out.event else 0.0))
-        self.state_out.publish(k)
+        self.write_state(detector_state_values(out))
+        self.state_out.publish(k, detector_bus_value(out))
         if out.event:
             tb = self.timebase
             self.event_pub.publish(self.event_codec.pack(

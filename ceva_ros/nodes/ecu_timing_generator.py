@@ -12,7 +12,7 @@ import sys
 
 from ceva_ros.core.ecu import check_pulse_width, ECU_SPECS
 from ceva_ros.ros.base_node import JointOutput, run_node
-from ceva_ros.ros.signals import COMMAND_MAX_V
+from ceva_ros.ros.signals import ecu_bus_value, ecu_desired_values, ecu_wire
 from ceva_ros.ros.stepnode import channel_writer, StepNode
 
 _FIXED = ('sample_time_s',)
@@ -61,14 +61,9 @@ class EcuTimingGeneratorNode(StepNode):
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: the preview of sample k + L (eq 13), sample indices on the wire frame."""
         out = self.step.step(k, t, self.Ts, _NO_INPUTS, self.step_outputs)
-        w = self.k_origin
-        self.write((COMMAND_MAX_V if out.preview_on else 0.0,
-                    float(out.preview_sample - out.sample), float(out.cycle_index),
-                    float(out.desired_open_cmd_sample + w),
-                    float(out.desired_close_cmd_sample + w),
-                    float(out.desired_open_event_sample + w),
-                    float(out.desired_close_event_sample + w), out.rpm))
-        self.out.publish(k)
+        wire = ecu_wire(out, self.k_origin)
+        self.write(ecu_desired_values(wire))
+        self.out.publish(k, ecu_bus_value(*wire))
 
 
 def main(args=None) -> int:

@@ -22,6 +22,8 @@ COMMAND_MAX_V = 12.0
 LIFT_RANGE_M = (-0.01, 0.05)
 #: Plausible damping range (N s/m).
 B_HAT_RANGE = (0.0, 1e5)
+#: Build a NamedTuple from a tuple of its fields without its Python-level ``__new__``.
+_new = tuple.__new__
 
 
 def parse_command(msg) -> float:
@@ -101,6 +103,75 @@ def bus_value(x: float, low: float, high: float):
     return x if low <= x <= high else None  # (NaN: None; the decoder then refuses it)
 
 
+def detector_state_values(out: DetectorOutput) -> tuple:
+    """
+    Return the channels of ``<kind>_detector/state`` for ``out``, in the topic's order.
+
+    ``elapsed_s`` goes on the wire as 0 before the first measurement (nan is not a valid
+    message); :func:`parse_detector_state` reads it back as nan.
+    """
+    return (1.0 if out.contact else 0.0, out.elapsed_s if out.count > 0 else 0.0,
+            float(out.count), float(out.missed), 1.0 if out.event else 0.0)
+
+
+def detector_bus_value(out: DetectorOutput):
+    """
+    Return what :func:`parse_detector_state` makes of the message a detector writes for ``out``.
+
+    The message carries ``elapsed_s`` 0 before the first measurement, which the decoder reads
+    back as nan; a value the decoder would refuse gives None (in-process inputs then decode
+    the message and refuse it as a DDS input would).
+    """
+    count, missed = out.count, out.missed
+    if count > 0:
+        elapsed = out.elapsed_s
+        if not 0.0 <= elapsed <= 10.0:
+            return None
+    else:
+        elapsed = math.nan
+    if type(count) is not int or type(missed) is not int or count < 0 or missed < 0:
+        return None
+    return _new(DetectorOutput, (bool(out.contact), bool(out.event), elapsed, count, missed))
+
+
+def ecu_wire(out, origin: int) -> tuple:
+    """
+    Return the ``ecu/desired`` schedule of an ``EcuOutput`` on the wire frame, by field.
+
+    ``origin``: the wire sample of the core's sample 0 (the node's first tick); the tuple is
+    the fields of :class:`EcuDesired` before conversion (:func:`ecu_desired_values` gives the
+    channels, :func:`ecu_bus_value` what in-process inputs take).
+    """
+    w = origin
+    return (out.preview_on, out.preview_sample - out.sample, out.cycle_index,
+            out.desired_open_cmd_sample + w, out.desired_close_cmd_sample + w,
+            out.desired_open_event_sample + w, out.desired_close_event_sample + w, out.rpm)
+
+
+def ecu_desired_values(wire: tuple) -> tuple:
+    """Return the channels of ``ecu/desired`` for a schedule of :func:`ecu_wire`, in order."""
+    return (COMMAND_MAX_V if wire[0] else 0.0, *map(float, wire[1:]))
+
+
+def ecu_bus_value(preview_on: bool, preview_samples: int, cycle_index: int,
+                  open_command_sample: int, close_command_sample: int,
+                  desired_open_sample: int, desired_close_sample: int, rpm: float):
+    """
+    Return what :func:`parse_ecu_desired` makes of the ``ecu/desired`` message of these values.
+
+    The arguments are the schedule on the wire frame, as the ECU node writes them; None when
+    the decoder would refuse the message (a negative sample index, an rpm out of range).
+    """
+    ints = (preview_samples, cycle_index, open_command_sample, close_command_sample,
+            desired_open_sample, desired_close_sample)
+    for x in ints:
+        if x < 0:
+            return None
+    if not 1e-6 <= rpm <= 1e6:
+        return None
+    return _new(EcuDesired, (bool(preview_on), *map(int, ints), float(rpm)))
+
+
 #: The decoder of each signal whose value a publisher can hand to in-process inputs directly
 #: (:mod:`ceva_ros.ros.bus`): ``parse(encode(x)) == x`` for the value ``x`` it publishes.
 CANONICAL = {
@@ -108,4 +179,7 @@ CANONICAL = {
     'valve_state': parse_valve_lift,
     'laser_lift': parse_laser_lift,
     'b_hat': parse_b_hat,
+    'open_detector_state': parse_detector_state,
+    'close_detector_state': parse_detector_state,
+    'ecu_desired': parse_ecu_desired,
 }

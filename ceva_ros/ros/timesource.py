@@ -36,8 +36,12 @@ from rclpy.task import Future
 #: time to wait in (ns).
 SERVE_EVERY_NS = 10_000_000
 
-#: LockstepClock: samples run back to back before the executor gets a turn (free-running).
-BATCH = 20
+#: LockstepClock: at most this many samples run back to back before the executor gets a turn
+#: (free-running), and for at most :data:`BATCH_NS` of wall time.
+BATCH = 200
+#: LockstepClock: the wall time (ns) a batch of samples may take before the executor's turn
+#: (its timers, parameter services and /clock wait no longer than this).
+BATCH_NS = 5_000_000
 
 #: LockstepClock: ``/clock`` carries the latest sample at most this often (ns of wall time,
 #: 100 Hz): every node with ``use_sim_time`` takes each one in Python; best effort, depth 1.
@@ -346,8 +350,9 @@ class LockstepClock(SampleClock):
         """
         Run every sample that is ready now (re-entrant calls only ask for another pass).
 
-        Returns True when it stopped after :data:`BATCH` samples with more ready (the caller
-        gives the executor a turn and pokes again; undriven, a re-armed timer does).
+        Returns True when it stopped after :data:`BATCH` samples or :data:`BATCH_NS` with more
+        ready (the caller gives the executor a turn and pokes again; undriven, a re-armed timer
+        does).
         """
         if self._running:
             self._again = True
@@ -358,6 +363,8 @@ class LockstepClock(SampleClock):
         self._running = True
         group = self.group
         ran = 0
+        full = False
+        until = time.monotonic_ns() + BATCH_NS
         try:
             while True:
                 self._again = False
@@ -365,11 +372,13 @@ class LockstepClock(SampleClock):
                 while not self.done and group.ready(self.k_next):
                     k = self.k_next
                     self.k_next = k + 1
-                    self.run(k, time.monotonic_ns())
+                    now = time.monotonic_ns()
+                    self.run(k, now)
                     ran += 1
-                    if ran >= BATCH:
+                    if ran >= BATCH or now >= until:
+                        full = True
                         break
-                if ran >= BATCH and not self.done:
+                if full and not self.done:
                     more = True
                     if not self._driven:
                         self._timer.reset()  # the executor's turn, then on
@@ -391,7 +400,7 @@ class LockstepClock(SampleClock):
 
         A group with inputs from other processes waits in one long executor spin (20 ms at a
         time) whose arrivals run what became ready, without returning to Python per event; a
-        group that nothing outside drives runs :data:`BATCH` samples at a time and gives the
+        group that nothing outside drives runs up to :data:`BATCH` samples at a time and gives the
         executor one turn in between.
         """
         end = None if timeout_s is None else time.monotonic_ns() + int(timeout_s * NS_PER_S)
