@@ -307,6 +307,13 @@ def _median(values: Sequence[float]) -> float:
     return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
 
 
+def _contact(value) -> bool:
+    """Return a detector's contact: a bool, or a DetectorOutput's ``contact``."""
+    if value.__class__ is bool:
+        return value
+    return bool(value.contact) if hasattr(value, 'contact') else bool(value)
+
+
 def _fgcd(a: float, b: float, tol: float) -> float:
     """Return the greatest common divisor of two non-negative floats, to ``tol``."""
     if a < b:
@@ -371,35 +378,54 @@ class SensorMonitor:
                command=None) -> Dict[str, str]:
         """Take this tick's inputs (``(stamp, value)`` or None); return the active faults."""
         self._k = k
-        lag = self.config.detector_lag_samples
+        cfg = self.config
+        lag = cfg.detector_lag_samples
         nxt = self._next
-        buf, newest = self._buf, self._newest
-        for i, item, shift in ((0, laser, 0), (1, open_contact, lag), (2, close_contact, lag),
-                               (3, command, 0)):
-            if item is None:
-                continue
-            stamp, value = item
-            j = int(stamp) - shift
-            if nxt is not None and j < nxt:
-                continue
-            if i == 0:
-                value = float(value)
-            elif i == 3:
-                value = bool(value)
-            elif not isinstance(value, bool):
-                value = bool(value.contact) if hasattr(value, 'contact') else bool(value)
-            buf[i][j] = value
-            n = newest[i]
-            if n is None or j > n:
-                newest[i] = j
-        known = [n for n in newest if n is not None]
-        if known:
-            horizon = max(min(known), max(known) - self.config.max_wait_samples)
+        b0, b1, b2, b3 = buf = self._buf
+        newest = self._newest
+        # each sensor's sample by lift sample j (a detector's stamp lags its lift by ``lag``)
+        if laser is not None:
+            j = int(laser[0])
+            if nxt is None or j >= nxt:
+                b0[j] = float(laser[1])
+                n = newest[0]
+                if n is None or j > n:
+                    newest[0] = j
+        if open_contact is not None:
+            j = int(open_contact[0]) - lag
+            if nxt is None or j >= nxt:
+                b1[j] = _contact(open_contact[1])
+                n = newest[1]
+                if n is None or j > n:
+                    newest[1] = j
+        if close_contact is not None:
+            j = int(close_contact[0]) - lag
+            if nxt is None or j >= nxt:
+                b2[j] = _contact(close_contact[1])
+                n = newest[2]
+                if n is None or j > n:
+                    newest[2] = j
+        if command is not None:
+            j = int(command[0])
+            if nxt is None or j >= nxt:
+                b3[j] = bool(command[1])
+                n = newest[3]
+                if n is None or j > n:
+                    newest[3] = j
+        n0, n1, n2, n3 = newest
+        if n0 is not None and n1 is not None and n2 is not None and n3 is not None:
+            low = min(n0, n1, n2, n3)
+            high = max(n0, n1, n2, n3)
+        else:
+            known = [n for n in newest if n is not None]
+            low = min(known) if known else None
+            high = max(known) if known else None
+        if low is not None:
+            horizon = max(low, high - cfg.max_wait_samples)
             if nxt is None:
-                nxt = min(known)
+                nxt = low
             if horizon - nxt > 10000:
                 nxt = horizon - 10000
-            b0, b1, b2, b3 = buf
             process = self._process
             while nxt <= horizon:
                 self._next = nxt
@@ -407,12 +433,14 @@ class SensorMonitor:
                         b3.pop(nxt, None))
                 nxt += 1
             self._next = nxt
-            for b in buf:
-                if len(b) > 256:
+            if len(b0) > 256 or len(b1) > 256 or len(b2) > 256 or len(b3) > 256:
+                for b in buf:
                     for old in [s for s in b if s < nxt]:
                         del b[old]
-        self.findings.expire(k, self.edges)
-        return self.findings.view()
+        findings = self.findings
+        if findings.items:
+            findings.expire(k, self.edges)
+        return findings.view()
 
     def active(self) -> Dict[str, str]:
         """Return the active faults."""

@@ -133,6 +133,9 @@ class CevaNode(Node):
     block: Optional[str] = None
     #: True for a node whose block a user's block class may take (``block_class``)
     pluggable = False
+    #: what the user's block class raised (None: it never did); the node is in its safe state
+    #: (:meth:`tick_safe`) for the rest of the run
+    block_failure = None
 
     def __init__(self, node_name: str, core_specs: Iterable[ParamSpec] = (),
                  node_specs: Iterable[ParamSpec] = (), settable: Iterable[str] = (),
@@ -278,6 +281,8 @@ class CevaNode(Node):
         self._started = True
         self._params.running = True
         self.injected = NodeFaults(self)
+        #: the inputs the node takes at each tick (the group hands the linked ones over)
+        self.takes = tuple(self.inputs.values())
         timeout = max(1, int(round(self.input_timeout_ns / self.ts_ns)))
         for inp in self.inputs.values():
             # the wire monitor: as the time mode says (cross-process wires in lockstep, exact
@@ -371,6 +376,9 @@ class CevaNode(Node):
         ``steady_ns``: when the group's sample started (every node of a group accounts the
         period of the one sample clock that drives it).
         """
+        if self.block_failure is not None:  # (a user's block class raised: its safe state)
+            self.tick_safe(k)
+            return
         mode = self.mode
         if mode.per_tick:
             mode.account_tick(self, steady_ns)
@@ -384,7 +392,7 @@ class CevaNode(Node):
         if self.k_origin is None:
             self.k_origin = k
             self.first_tick_steady_ns = steady_ns
-        for inp in self.inputs.values():
+        for inp in self.takes:
             inp.take(k)
         if mode.per_tick:
             mode.watch_inputs(self, steady_ns)
@@ -404,6 +412,9 @@ class CevaNode(Node):
             self._diag_changed_ns = steady_ns
             self._diag_pending = False
             self.publish_diagnostics()
+
+    def tick_safe(self, k: int) -> None:
+        """Run sample ``k`` in the node's safe state (a node whose block can raise overrides)."""
 
     def on_tick_error(self, k: int, t: float, exc: Exception) -> None:
         """Sample ``k`` raised ``exc``: the ``tick`` fault names it (a subclass may do more)."""
@@ -428,6 +439,8 @@ class CevaNode(Node):
                 if inp.wire_faults is not None and inp.monitor is None:
                     inp.monitor = WireMonitor(inp.topic.key, WireMonitorConfig(
                         timeout_samples=timeout))
+            if self.group.clock is not None:  # (a wire with faults now takes its buffer)
+                self.group.relink()
         self.on_parameter(name, value)
 
     # --- diagnostics ----------------------------------------------------------------------------

@@ -14,6 +14,7 @@ input knows whether its producer is in-process (bus) or not (DDS): a block that 
 stands for (a user's own node in another process) is reached through DDS.
 """
 
+import time
 from typing import Iterable, List, Optional
 
 from ceva_ros.core.wiring import outputs_of, WIRES
@@ -47,6 +48,9 @@ class ProcessGroup:
         self._start_at: Optional[float] = None
         #: what the group's nodes publish and take, by sample (:mod:`ceva_ros.ros.samplelog`)
         self.sample_log = None
+        #: ``(output, its linked inputs)``: in-process wires handed over by value (:meth:`relink`)
+        self.links: tuple = ()
+        self._track_links = False
 
     # -- building -------------------------------------------------------------------------------
     def produces(self, key: str) -> bool:
@@ -199,11 +203,75 @@ class ProcessGroup:
             name = ','.join(self.member_names())
             self.keep_log(SampleLog(name, os.path.join(
                 where, f'{host.get_name()}.{os.getpid()}.samples')))
+        self.relink()
         self.clock = host.mode.make_clock(self)
         if self._start_at is not None:
             self.clock.set_start(self._start_at)
         self.clock.start()
         return self.clock
+
+    def relink(self) -> None:
+        """
+        Hand the in-process wires over by value: each output to the inputs that can take it so.
+
+        After every sample, a linked input gets what its producer published at that sample
+        (the value its decoder would make of the message, :data:`ceva_ros.ros.signals.
+        CANONICAL`) without a bus callback or a buffer; the others (an injected wire fault or
+        a wire monitor, a decoder of their own) stay on the bus. Called when the group starts
+        and whenever an input's wire faults change (a ``fault.*`` parameter).
+        """
+        outputs = {}
+        for node in self.nodes:
+            for out in node.outputs.values():
+                if hasattr(out, 'links'):
+                    outputs[out.resolved] = out
+        links: dict = {}
+        subs = self.bus.subscribers
+        for node in self.nodes:
+            takes = []
+            for inp in node.inputs.values():
+                out = outputs.get(inp.resolved) if inp.local else None
+                cbs = subs.get(inp.resolved, [])
+                cb = inp._on_bus
+                if out is not None and inp.linkable():
+                    links.setdefault(out, []).append(inp)
+                    if cb in cbs:
+                        cbs.remove(cb)
+                        inp.drain(node.k)
+                else:
+                    if inp.local and cb not in cbs:
+                        cbs.append(cb)
+                    takes.append(inp)
+            node.takes = tuple(takes)
+        for out in outputs.values():
+            out.links = tuple(links.get(out, ()))
+        self.links = tuple((out, tuple(inps)) for out, inps in links.items())
+        self._track_links = bool(self.nodes) and getattr(self.mode, 'tracks_accepted', True)
+
+    def _deliver_links(self, k: int) -> None:
+        """After sample ``k``: every linked input takes its producer's sample ``k``."""
+        now = None
+        for out, inputs in self.links:
+            if out.sent_k != k:  # (its producer did not publish this sample)
+                for inp in inputs:
+                    inp.new = False
+                continue
+            value = out.sent_value
+            if value is None:  # (no canonical value given: each decodes the message)
+                for inp in inputs:
+                    inp.take_linked(k, out.sent_payload)
+                continue
+            for inp in inputs:
+                inp.value = value
+                inp.sample = inp.value_sample = k
+                inp.new = True
+                inp.accepted += 1
+            if self._track_links:  # (real time: the freshness of each input)
+                if now is None:
+                    now = time.monotonic_ns()
+                for inp in inputs:
+                    inp.received_ns = now
+                    inp.received_tick = inp.node.ticks
 
     def _cross_inputs(self) -> list:
         return [i for n in self.nodes for i in n.inputs.values() if not i.local and i.required]
@@ -234,6 +302,8 @@ class ProcessGroup:
         for node in self.nodes:
             node.tick(k, steady_ns)
         self.bus.deliver()
+        if self.links:
+            self._deliver_links(k)
         log = self.sample_log
         if log is not None:
             log.after_sample(k)

@@ -81,22 +81,17 @@ class StepNode(CevaNode):
 
     step = None
     pluggable = True
-    #: what the user's block class raised (None: it never did); the node is in its safe state
-    block_failure = None
 
     def block_step(self):
         """Build the node's step: the user's block class (``block_class``) or the block's own."""
         return make_step(self.block, self.params, self.Ts, self.block_class)
 
-    def tick(self, k: int, steady_ns: int) -> None:
-        """Run sample ``k`` (:meth:`CevaNode.tick`), or its safe state after a block raised."""
-        if self.block_failure is None:
-            super().tick(k, steady_ns)
-            return
+    def tick_safe(self, k: int) -> None:
+        """Run sample ``k`` in the safe state (a user's block class raised): no block call."""
         self.k = k
         self.ticks += 1
         self._window_ticks += 1
-        for inp in self.inputs.values():
+        for inp in self.takes:
             inp.take(k)
         self.publish_safe(k)
 

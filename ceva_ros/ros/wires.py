@@ -280,6 +280,51 @@ class Input:
         if not self.local:
             self.node.group.input_arrived()
 
+    def linkable(self) -> bool:
+        """
+        Return True when the group may hand this input its producer's value after each sample.
+
+        In-process, decoded with the topic's canonical decoder, and no injected wire fault
+        or wire monitor (those need the buffer by sample: :meth:`_deliver`, :meth:`_watch`).
+        """
+        return self.local and self._canonical and self.wire_faults is None and \
+            self.monitor is None
+
+    def drain(self, k: Optional[int]) -> None:
+        """
+        Leave the buffer for a link, after sample ``k``: take what tick ``k + 1`` would take.
+
+        What the bus delivered up to sample ``k`` becomes the value; a delivery held for a
+        later tick (an injected delay that is gone now) is dropped.
+        """
+        buf = self.buffer
+        if k is not None:
+            self.take(k + 1)
+        buf.clear()
+
+    def take_linked(self, k: int, payload) -> None:
+        """
+        Take sample ``k`` of a linked output whose publisher gave no value: decode ``payload``.
+
+        As the bus path would (refused and counted, or accepted); the value is current at once
+        (the group calls this after sample ``k``, for tick ``k + 1``).
+        """
+        self.new = False
+        try:
+            value = self.parse(payload)
+        except InputRefused as exc:
+            self.refuse(str(exc))
+            return
+        except Exception as exc:  # a malformed message never crashes the node
+            self.refuse(f'unusable ({type(exc).__name__})')
+            return
+        self.accepted += 1
+        self.value = value
+        self.sample = self.value_sample = k
+        self.new = True
+        if self._track_accepted:
+            self._mode.on_accepted(self)
+
     # -- at the tick ----------------------------------------------------------------------------
     def take(self, k: int) -> None:
         """
@@ -404,6 +449,12 @@ class JointOutput:
         self._dds = True
         self._ts_ns = node.timebase.ts_ns
         self._bus_subscribers = self.bus.subscribers
+        #: the in-process inputs the group feeds from this output by value after each sample
+        #: (:meth:`ceva_ros.ros.group.ProcessGroup.relink`); ``sent_*``: the last publish
+        self.links: tuple = ()
+        self.sent_k: Optional[int] = None
+        self.sent_value = None
+        self.sent_payload = None
         node.outputs[key] = self
 
     def __setitem__(self, name: str, value: float) -> None:
@@ -436,6 +487,10 @@ class JointOutput:
         record = self.record
         if record is not None:
             record(payload)
+        if self.links:  # (the group hands them the value after the sample)
+            self.sent_k = k
+            self.sent_value = value
+            self.sent_payload = payload
         cbs = self._bus_subscribers.get(self.resolved)
         if cbs:  # (straight into the consumers' buffers: each takes it at its tick k + 1)
             for cb in cbs:
