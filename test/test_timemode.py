@@ -19,7 +19,7 @@ TS_NS = 1_000_000
 
 def _node(**kw):
     base = {'ts_ns': TS_NS, 'late_margin_ns': 1_000_000, '_period_dev_ns': [],
-            'period_hist': Histogram(), 'late_ticks': 0, '_last_tick_steady': None,
+            'period_hist': Histogram(), 'late_ticks': 0, 'ticks': 0, 'tick_steady_ns': 0,
             'ahead_ns': 10_000_000, 'input_timeout_ns': 20_000_000}
     base.update(kw)
     return SimpleNamespace(**base)
@@ -37,14 +37,16 @@ def test_real_time_accounts_period_deviations_and_late_ticks():
     node = _node()
     starts = [0, 1_000_000, 2_300_000, 4_400_000, 5_400_000]  # periods 1.0, 1.3, 2.1, 1.0 ms
     for s in starts:
-        REALTIME.account_tick(node, s)
-        node._last_tick_steady = s
+        REALTIME.account_tick(node, s)  # (as a tick does: then its own start and count)
+        node.tick_steady_ns = s
+        node.ticks += 1
     assert node._period_dev_ns == [0, 300_000, 1_100_000, 0]
     assert node.late_ticks == 1  # only the 2.1 ms period exceeds Ts + 1 ms
     lock = _node()
     for s in starts:
         LOCKSTEP.account_tick(lock, s)
-        lock._last_tick_steady = s
+        lock.tick_steady_ns = s
+        lock.ticks += 1
     assert lock._period_dev_ns == [] and lock.late_ticks == 0
 
 

@@ -210,9 +210,10 @@ class Findings:
 
     def active(self, prefix: str = '') -> bool:
         """Return True when a fault whose name starts with ``prefix`` is active."""
-        if not prefix:
-            return bool(self.items)
-        return any(n.startswith(prefix) for n in self.items)
+        items = self.items
+        if not items or not prefix:
+            return bool(items)
+        return any(n.startswith(prefix) for n in items)
 
     def view(self) -> Dict[str, str]:
         """Return the active faults, name -> text."""

@@ -60,6 +60,7 @@ class DetectorNode(StepNode):
         self.event_pub = self.add_output(f'{self.kind}_detector_event')
         self.event_codec = TimeReferenceCodec(self.fqn)  # source = this detector
         self.events_published = 0
+        self._out = self._bus = None  # the last output written, its in-process value
         self.start()
         self.step.faults = self.injected.host  # the switch's injected faults (its raw contact)
 
@@ -76,8 +77,11 @@ class DetectorNode(StepNode):
     def on_tick(self, k: int, t: float) -> None:
         """Sample k: the detector's step on the previous sample's lift and command (eq 15)."""
         out = self.step.step(k, t, self.Ts, self.step_inputs(), self.step_outputs)
-        self.write_state(detector_state_values(out))
-        self.state_out.publish(k, detector_bus_value(out))
+        if out is not self._out:  # (a detector gives the same object while nothing changes)
+            self._out = out
+            self.write_state(detector_state_values(out))
+            self._bus = detector_bus_value(out)
+        self.state_out.publish(k, self._bus)
         if out.event:
             tb = self.timebase
             self.event_pub.publish(self.event_codec.pack(

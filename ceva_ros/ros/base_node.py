@@ -176,7 +176,6 @@ class CevaNode(Node):
         self.ticks = 0
         self.late_ticks = 0
         self.skipped_samples = 0
-        self._last_tick_steady: Optional[int] = None
         self._period_dev_ns: List[int] = []
         self.period_hist = Histogram()  # the run's period deviations
         self._window_ticks = 0
@@ -380,20 +379,22 @@ class CevaNode(Node):
             self.tick_safe(k)
             return
         mode = self.mode
+        last = self.k
+        if last is None:
+            self.k_origin = k
+            self.first_tick_steady_ns = steady_ns
+        elif k > last + 1:
+            self.skipped_samples += k - last - 1
         if mode.per_tick:
-            mode.account_tick(self, steady_ns)
-        if self.k is not None and k > self.k + 1:
-            self.skipped_samples += k - self.k - 1
-        self._last_tick_steady = steady_ns
+            mode.account_tick(self, steady_ns)  # (from the previous tick's tick_steady_ns)
         self.tick_steady_ns = steady_ns
         self.k = k
         self.ticks += 1
         self._window_ticks += 1
-        if self.k_origin is None:
-            self.k_origin = k
-            self.first_tick_steady_ns = steady_ns
-        for inp in self.takes:
-            inp.take(k)
+        takes = self.takes
+        if takes:
+            for inp in takes:
+                inp.take(k)
         if mode.per_tick:
             mode.watch_inputs(self, steady_ns)
         t = (k - self.k_origin) * self.Ts
@@ -406,7 +407,7 @@ class CevaNode(Node):
             self.tick_errors += 1
             self.on_tick_error(k, t, exc)
         else:
-            if 'tick' in self.faults.active:
+            if self.faults.active and 'tick' in self.faults.active:
                 self.clear_fault('tick')
         if self._diag_pending and steady_ns - self._diag_changed_ns >= DIAG_ON_CHANGE_NS:
             self._diag_changed_ns = steady_ns

@@ -96,9 +96,9 @@ class RealTime(TimeMode):
         return RealtimeClock(group)
 
     def account_tick(self, node, steady_ns: int) -> None:
-        last = node._last_tick_steady
-        if last is None:
+        if node.ticks == 0:
             return
+        last = node.tick_steady_ns
         dev = steady_ns - last - node.ts_ns
         if len(node._period_dev_ns) < 100_000:
             node._period_dev_ns.append(abs(dev))
