@@ -537,7 +537,8 @@ class SensorMonitor:
                 if p is not None and v != p:
                     self._contact_edge(j, name, v)
             self._prev[name] = v
-        if finite and not self._laser_faulty():
+        if finite and (self._absent or (o is False and x >= self._top) or
+                       (c is False and x <= self._seat)) and not self._laser_faulty():
             self._absent_check(j, x, o, c)
         if o and c:
             self._both += 1
@@ -699,14 +700,16 @@ class SensorMonitor:
     def _rest_window(self, j: int, x, o, c) -> None:
         cfg = self.config
         if self.cmd is None or x is None or x != x or o is None or c is None:
-            self._window = []
+            if self._window:
+                self._window = []
             return
         if self.cmd and o and not c and self._run['open'] >= cfg.settle_samples:
             where = TOP
         elif not self.cmd and c and not o and self._run['close'] >= cfg.settle_samples:
             where = SEAT
         else:
-            self._window = []
+            if self._window:
+                self._window = []
             return
         if self._window and self._window_at != where:
             self._window = []

@@ -265,7 +265,6 @@ class ProcessGroup:
                 inp.value = value
                 inp.sample = inp.value_sample = k
                 inp.new = True
-                inp.accepted += 1
             if self._track_links:  # (real time: the freshness of each input)
                 if now is None:
                     now = time.monotonic_ns()
