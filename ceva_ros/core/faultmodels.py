@@ -36,7 +36,7 @@ from typing import Any, Callable, Dict, Iterable, List, Optional, Sequence, Tupl
 import zlib
 
 from ceva_ros.core.faultspec import Fault
-from ceva_ros.core.wiring import BLOCKS
+from ceva_ros.core.topology import BLOCKS
 
 # -- counter-based random numbers -------------------------------------------------------------
 _MASK = (1 << 64) - 1

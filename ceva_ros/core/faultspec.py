@@ -19,7 +19,7 @@ import os
 from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Tuple
 
 from ceva_ros.core.paramspec import ParamSpec, spec_table
-from ceva_ros.core.wiring import BLOCKS, outputs_of, WIRES
+from ceva_ros.core.topology import BLOCKS, outputs_of, WIRES
 
 KINDS = ('sensor', 'wire', 'actuator', 'hydraulic', 'crash')
 #: Wires that someone consumes (``controller_status`` is for observers only).

@@ -1,6 +1,9 @@
 """
 The wiring of the bench's six blocks (Figure 11) and a scenario's configuration of each.
 
+The blocks and wires themselves are :mod:`ceva_ros.core.topology` (re-exported here); this
+module adds what each block is built from.
+
 Written once, used by the offline bench (:class:`ceva_ros.core.bench.Bench`), by the node graph
 (the nodes build their cores with the ``make_*`` functions below, the harness passes
 :func:`scenario_parameters` as node parameters) and by the topic map (a signal's publisher and
@@ -10,8 +13,7 @@ Every wire carries the value of the previous sample: a block at sample ``k`` see
 producers published at ``k - 1`` (docs/architecture.md).
 """
 
-from dataclasses import dataclass
-from typing import Any, Dict, Mapping, Optional, Tuple
+from typing import Any, Dict, Mapping, Optional
 
 from ceva_ros.core.controller import ControllerConfig, TimingController
 from ceva_ros.core.ecu import EcuConfig, EcuTimingGenerator
@@ -19,43 +21,7 @@ from ceva_ros.core.emulator import LASER_PREFIX, PlantEmulator
 from ceva_ros.core.identifier import DampingIdentifier, IdentifierConfig
 from ceva_ros.core.plant import PLANT_SPECS
 from ceva_ros.core.sensors import DetectorConfig, EventDetector, LASER_SPECS
-
-#: The six blocks of one valve (node short names), in the order a graph builds them.
-BLOCKS = ('ecu_timing_generator', 'timing_controller', 'plant_emulator', 'open_detector',
-          'close_detector', 'damping_identifier')
-
-
-@dataclass(frozen=True)
-class Wire:
-    """One signal between blocks: its topic-map key, producing block and consuming blocks."""
-
-    key: str
-    producer: str
-    consumers: Tuple[str, ...]
-
-
-#: The 1 kHz wires of Figure 11 (topic-map keys of :mod:`ceva_ros.ros.topics`).
-WIRES: Dict[str, Wire] = {w.key: w for w in (
-    Wire('ecu_desired', 'ecu_timing_generator', ('timing_controller',)),
-    Wire('servo_command', 'timing_controller',
-         ('plant_emulator', 'open_detector', 'close_detector', 'damping_identifier')),
-    Wire('valve_state', 'plant_emulator', ('open_detector', 'close_detector')),
-    Wire('laser_lift', 'plant_emulator', ('damping_identifier', 'timing_controller')),
-    Wire('open_detector_state', 'open_detector', ('timing_controller',)),
-    Wire('close_detector_state', 'close_detector', ('timing_controller',)),
-    Wire('b_hat', 'damping_identifier', ('timing_controller',)),
-    Wire('controller_status', 'timing_controller', ()),
-)}
-
-
-def inputs_of(block: str) -> Tuple[str, ...]:
-    """Wire keys a block consumes."""
-    return tuple(w.key for w in WIRES.values() if block in w.consumers)
-
-
-def outputs_of(block: str) -> Tuple[str, ...]:
-    """Wire keys a block produces."""
-    return tuple(w.key for w in WIRES.values() if w.producer == block)
+from ceva_ros.core.topology import BLOCKS, inputs_of, outputs_of, Wire, WIRES  # noqa: F401
 
 
 def scenario_parameters(scenario, reference) -> Dict[str, Dict[str, Any]]:

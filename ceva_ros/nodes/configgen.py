@@ -21,7 +21,7 @@ def config_files() -> Dict[str, Tuple[str, List]]:
     from ceva_ros.core.plant import PLANT_SPECS
     from ceva_ros.core.sensors import DETECTOR_SPECS, LASER_SPECS
     from ceva_ros.core.emulator import EMULATOR_SPECS, LASER_PREFIX
-    from ceva_ros.core.wiring import inputs_of
+    from ceva_ros.core.topology import inputs_of
     from ceva_ros.ros.base_node import BASE_SPECS, BLOCK_CLASS_SPEC
     from ceva_ros.ros.faults import node_fault_specs
 

@@ -23,7 +23,7 @@ from typing import Any, Callable, Dict, Iterable, List, Optional
 from ceva_ros.core.monitors import WireMonitor, WireMonitorConfig
 from ceva_ros.core.paramspec import ParamSpec
 from ceva_ros.core.plugins import block_param_specs, load_block_class, PluginError
-from ceva_ros.core.wiring import inputs_of
+from ceva_ros.core.topology import inputs_of
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import finite, InputRefused, joint_values
 from ceva_ros.ros.diagnostics import Faults, Histogram, node_status, NodeSnapshot

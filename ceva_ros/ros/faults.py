@@ -29,7 +29,7 @@ from typing import Any, Dict, List, Optional
 from ceva_ros.core.faults import (
     FAULT_TYPES, faults_from_parameters, FaultSet, load_faults, make_fault, parameter_specs)
 from ceva_ros.core.paramspec import ParamSpec
-from ceva_ros.core.wiring import WIRES
+from ceva_ros.core.topology import WIRES
 from ceva_ros.ros import topics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 

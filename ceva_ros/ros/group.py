@@ -17,7 +17,7 @@ stands for (a user's own node in another process) is reached through DDS.
 import time
 from typing import Iterable, List, Optional
 
-from ceva_ros.core.wiring import outputs_of, WIRES
+from ceva_ros.core.topology import outputs_of, WIRES
 
 #: The parameters of the process group (every member must agree).
 GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',

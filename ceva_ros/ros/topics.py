@@ -18,7 +18,7 @@ block publishes and which consume each wire comes from :mod:`ceva_ros.core.wirin
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Tuple
 
-from ceva_ros.core.wiring import WIRES
+from ceva_ros.core.topology import WIRES
 from ceva_ros.ros.codec import JOINT_FIELDS, PAYLOAD_AT
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy

@@ -26,7 +26,7 @@ anything outside the group subscribes, through DDS as an ordinary ``sensor_msgs/
 from collections import deque
 from typing import Any, Callable, Dict, Optional
 
-from ceva_ros.core.wiring import WIRES
+from ceva_ros.core.topology import WIRES
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import InputRefused, JointCodec, read_stamp
 from ceva_ros.ros.diagnostics import Histogram, InputSnapshot

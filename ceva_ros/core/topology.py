@@ -1,0 +1,50 @@
+"""
+The topology of the bench's six blocks (Figure 11): the blocks and the 1 kHz wires between them.
+
+Plain data with no import of the blocks themselves, so that what needs only the topology (the
+process group, the topic map, a process probing the graph before it builds its nodes) loads
+in milliseconds; :mod:`ceva_ros.core.wiring` adds each block's configuration and builder.
+
+Every wire carries the value of the previous sample: a block at sample ``k`` sees what its
+producers published at ``k - 1`` (docs/architecture.md).
+"""
+
+from dataclasses import dataclass
+from typing import Dict, Tuple
+
+#: The six blocks of one valve (node short names), in the order a graph builds them.
+BLOCKS = ('ecu_timing_generator', 'timing_controller', 'plant_emulator', 'open_detector',
+          'close_detector', 'damping_identifier')
+
+
+@dataclass(frozen=True)
+class Wire:
+    """One signal between blocks: its topic-map key, producing block and consuming blocks."""
+
+    key: str
+    producer: str
+    consumers: Tuple[str, ...]
+
+
+#: The 1 kHz wires of Figure 11 (topic-map keys of :mod:`ceva_ros.ros.topics`).
+WIRES: Dict[str, Wire] = {w.key: w for w in (
+    Wire('ecu_desired', 'ecu_timing_generator', ('timing_controller',)),
+    Wire('servo_command', 'timing_controller',
+         ('plant_emulator', 'open_detector', 'close_detector', 'damping_identifier')),
+    Wire('valve_state', 'plant_emulator', ('open_detector', 'close_detector')),
+    Wire('laser_lift', 'plant_emulator', ('damping_identifier', 'timing_controller')),
+    Wire('open_detector_state', 'open_detector', ('timing_controller',)),
+    Wire('close_detector_state', 'close_detector', ('timing_controller',)),
+    Wire('b_hat', 'damping_identifier', ('timing_controller',)),
+    Wire('controller_status', 'timing_controller', ()),
+)}
+
+
+def inputs_of(block: str) -> Tuple[str, ...]:
+    """Wire keys a block consumes."""
+    return tuple(w.key for w in WIRES.values() if block in w.consumers)
+
+
+def outputs_of(block: str) -> Tuple[str, ...]:
+    """Wire keys a block produces."""
+    return tuple(w.key for w in WIRES.values() if w.producer == block)
