@@ -98,7 +98,11 @@ def test_a_fault_enabled_at_run_time_starts_at_the_next_sample_and_is_named():
         assert all(x.successful for x in r)
         g.group.clock.extend(400)
         assert spin_until(g.executor, lambda: 'laser_bias' in ctl.faults.active, 30.0)
-        assert ctl.k - 300 <= 2 * 120  # named within two engine cycles
+        # named within two engine cycles of the sample it started at (the monitor's own log
+        # says at which sample; the run goes on in batches meanwhile)
+        raised = [k for k, name, what, _ in ctl.monitor.log
+                  if name == 'laser_bias' and what == 'raised']
+        assert raised and 300 < raised[0] <= 300 + 2 * 120, raised
         assert 'damping_identifier' in ctl.degraded  # the identifier's input is faulty
         spin_until(g.executor, lambda: g.group.clock.done, 30.0)
         assert ctl.last.fallback == 'hold' and 'laser_bias' in ctl.last.reason
