@@ -143,13 +143,21 @@ def test_a_block_class_in_the_microautobox_process_in_real_time(plugin):
     params = {'timing_controller': {'block_class': f'{plugin}:Fixed', 'advance_samples': 4},
               '*': {'input_wait_s': 3e-4, 'max_catch_up_samples': 100}}
     report = run_graph(sc, 'realtime', 'bench', params=params)
-    errors = [e for c in report['cycles']
-              for e in (c['opening_error_ms'], c['closing_error_ms'])]
     assert len(report['cycles']) == 8
-    # the command follows the schedule it holds: a late sample moves an edge by at most the
-    # samples it was late, so all but a few events are the planted 4 ms early (to 0.5 ms)
-    near = [e for e in errors if abs(e + 4.0) <= 0.5]
-    assert len(near) >= 0.75 * len(errors), errors
+    # the command follows the schedule it holds (the hold policy): in a cycle without a late
+    # input every event is the planted 4 ms early (to 0.5 ms); a late sample moves an edge by
+    # at most the samples that were late (the report counts them per cycle: ``late_inputs``)
+    checked = 0
+    for c in report['cycles']:
+        late = c.get('late_inputs', 0)
+        for e in (c['opening_error_ms'], c['closing_error_ms']):
+            if late == 0:
+                assert abs(e + 4.0) <= 0.5, c
+                checked += 1
+            elif e == e:  # (an event a long stall of a loaded machine lost: nothing to judge)
+                assert abs(e + 4.0) <= 0.5 + late * sc.sample_time_s * 1e3, c
+                checked += 1
+    assert checked >= 8, report['cycles']
 
 
 def test_a_block_class_that_raises_seats_the_valve_and_ends_the_run_non_zero(plugin):
