@@ -156,7 +156,9 @@ def mark_gaps(cyc: List[Dict[str, Any]], gaps: Dict[str, List[int]], ts: float) 
 
 
 def timing(diag: Dict[str, List[Dict[str, str]]]) -> Dict[str, Dict[str, Any]]:
-    """Per node: achieved rate, late ticks, skipped and late samples, p99 (from /diagnostics)."""
+    """
+    Per node: rate, late ticks, skipped and late samples, period and latency p99 (/diagnostics).
+    """
     out = {}
     for name, windows in sorted(diag.items()):
         if not windows:
@@ -175,6 +177,10 @@ def timing(diag: Dict[str, List[Dict[str, str]]]) -> Dict[str, Dict[str, Any]]:
             'held_age_max_by_input': {key[len('held_age_max '):]: int(v)
                                       for key, v in last.items()
                                       if key.startswith('held_age_max ')},
+            # one-hop latency (stamp to take) p99 of each cross-process input, the whole run
+            'latency_p99_ms_by_input': {key[len('latency_p99_ms_run '):]: float(v)
+                                        for key, v in last.items()
+                                        if key.startswith('latency_p99_ms_run ')},
             'period_dev_p99_ms': max(p99[1:] or p99),
             'inputs_refused': int(last.get('inputs_refused', 0)),
             'faults': last.get('faults', ''),
