@@ -156,9 +156,7 @@ def mark_gaps(cyc: List[Dict[str, Any]], gaps: Dict[str, List[int]], ts: float) 
 
 
 def timing(diag: Dict[str, List[Dict[str, str]]]) -> Dict[str, Dict[str, Any]]:
-    """
-    Per node: rate, late ticks, skipped and late samples, period and latency p99 (/diagnostics).
-    """
+    """Per node: rate, late ticks, skipped and late samples, period and latency p99."""
     out = {}
     for name, windows in sorted(diag.items()):
         if not windows:
