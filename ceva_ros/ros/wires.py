@@ -40,6 +40,9 @@ from sensor_msgs.msg import JointState
 MAX_BUFFERED = 256
 
 
+#: What :meth:`Input._decoded` returns for a message it refused.
+_REFUSED = object()
+
 #: An input without a good message this long after its node's first tick is lost: longer than
 #: DDS discovery takes between processes on one machine (a fraction of a second to seconds).
 NEVER_ARRIVED_S = 5.0
@@ -165,16 +168,21 @@ class Input:
         self.refused[reason] = self.refused.get(reason, 0) + 1
 
     # -- arrival --------------------------------------------------------------------------------
-    def _on_bus(self, k: int, decoded, value=None) -> None:
+    def _decoded(self, decoded):
+        """Return ``parse(decoded)``, or :data:`_REFUSED` after counting why it was refused."""
         try:
-            if value is None or not self._canonical:
-                value = self.parse(decoded)
+            return self.parse(decoded)
         except InputRefused as exc:
             self.refuse(str(exc))
-            return
         except Exception as exc:  # a malformed message never crashes the node
             self.refuse(f'unusable ({type(exc).__name__})')
-            return
+        return _REFUSED
+
+    def _on_bus(self, k: int, decoded, value=None) -> None:
+        if value is None or not self._canonical:
+            value = self._decoded(decoded)
+            if value is _REFUSED:
+                return
         # _accept, for the in-process path (the freshness the time mode keeps, no poke)
         self.accepted += 1
         self.sample = k
@@ -310,13 +318,8 @@ class Input:
         (the group calls this after sample ``k``, for tick ``k + 1``).
         """
         self.new = False
-        try:
-            value = self.parse(payload)
-        except InputRefused as exc:
-            self.refuse(str(exc))
-            return
-        except Exception as exc:  # a malformed message never crashes the node
-            self.refuse(f'unusable ({type(exc).__name__})')
+        value = self._decoded(payload)
+        if value is _REFUSED:
             return
         self.accepted += 1
         self.value = value
