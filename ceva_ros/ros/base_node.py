@@ -391,10 +391,8 @@ class CevaNode(Node):
         self.k = k
         self.ticks += 1
         self._window_ticks += 1
-        takes = self.takes
-        if takes:
-            for inp in takes:
-                inp.take(k)
+        for inp in self.takes:
+            inp.take(k)
         if mode.per_tick:
             mode.watch_inputs(self, steady_ns)
         t = (k - self.k_origin) * self.Ts
@@ -407,7 +405,7 @@ class CevaNode(Node):
             self.tick_errors += 1
             self.on_tick_error(k, t, exc)
         else:
-            if self.faults.active and 'tick' in self.faults.active:
+            if 'tick' in self.faults.active:
                 self.clear_fault('tick')
         if self._diag_pending and steady_ns - self._diag_changed_ns >= DIAG_ON_CHANGE_NS:
             self._diag_changed_ns = steady_ns

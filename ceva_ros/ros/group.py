@@ -14,7 +14,6 @@ input knows whether its producer is in-process (bus) or not (DDS): a block that 
 stands for (a user's own node in another process) is reached through DDS.
 """
 
-import time
 from typing import Iterable, List, Optional
 
 from ceva_ros.core.topology import outputs_of, WIRES
@@ -231,7 +230,7 @@ class ProcessGroup:
             takes = []
             for inp in node.inputs.values():
                 out = outputs.get(inp.resolved) if inp.local else None
-                cbs = subs.get(inp.resolved, [])
+                cbs = subs.setdefault(inp.resolved, [])
                 cb = inp._on_bus
                 if out is not None and inp.linkable():
                     links.setdefault(out, []).append(inp)
@@ -250,7 +249,6 @@ class ProcessGroup:
 
     def _deliver_links(self, k: int) -> None:
         """After sample ``k``: every linked input takes its producer's sample ``k``."""
-        now = None
         for out, inputs in self.links:
             if out.sent_k != k:  # (its producer did not publish this sample)
                 for inp in inputs:
@@ -265,12 +263,10 @@ class ProcessGroup:
                 inp.value = value
                 inp.sample = inp.value_sample = k
                 inp.new = True
-            if self._track_links:  # (real time: the freshness of each input)
-                if now is None:
-                    now = time.monotonic_ns()
+            if self._track_links:  # (real time: the time mode keeps each input's freshness)
+                on_accepted = self.mode.on_accepted
                 for inp in inputs:
-                    inp.received_ns = now
-                    inp.received_tick = inp.node.ticks
+                    on_accepted(inp)
 
     def _cross_inputs(self) -> list:
         return [i for n in self.nodes for i in n.inputs.values() if not i.local and i.required]
