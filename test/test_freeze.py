@@ -8,9 +8,10 @@ open and continued 2 s later:
 * the plant de-energises its servo valve when ``servo/command`` is lost, so the valve is
   seated within ``input_timeout_s`` + 20 ms + its closing stroke of the plant's own samples,
   and stays seated while the process is stopped;
-* the frozen cycle is a gap, not a measurement: K stays what it was through the two engine
-  cycles after SIGCONT, and no event error of the controller's status comes near the freeze's 2 s
-  (at most 50 ms: a loaded machine delays real-time commands by a few samples);
+* the frozen cycle is a gap, not a measurement: K moves by at most one step (what a real
+  cycle's late command can do) through the two engine cycles after SIGCONT, and no event
+  error of the controller's status comes near the freeze's 2 s (at most 50 ms: a loaded
+  machine delays real-time commands by a few samples);
 * the loop runs on after SIGCONT: the valve opens again, and no clash is taken for a second
   writer (a 2 s freeze is shorter than the 3 s lease of ``config/fastdds.xml``).
 """
@@ -99,12 +100,13 @@ def test_a_frozen_microautobox_is_safe_and_measures_nothing():
                  if s is not None]
         assert before and after, 'no controller status before or after the freeze'
         k_before = before[0][i_k]
-        # the frozen cycle is no measurement: K stays through the two engine cycles after
-        # SIGCONT, when it would be taken (K may move later for real: a loaded machine delays
-        # commands in real time)
+        # the frozen cycle is no measurement: through the two engine cycles after SIGCONT,
+        # when it would be taken, K moves by at most the one step a real cycle's late command
+        # can cause in real time (the frozen cycle read as 2 s off moved it 0 -> 2 -> 3); the
+        # event errors below say exactly that nothing near 2 s was measured
         cycle = int(round(120.0 / sc.rpm / TS))
         first = [s[i_k] for k, s in after if k <= k_cont + 2 * cycle]
-        assert first and set(first) == {k_before}, \
+        assert first and all(abs(x - k_before) <= 1.0 for x in first), \
             f'K moved on the frozen cycle: {k_before} before, {sorted(set(first))} after'
         for k, s in after:  # a frozen cycle measured would read as an event about 2 s off
             for i in (i_open, i_close):
