@@ -10,8 +10,8 @@ seated for good. The plant de-energises its servo valve once ``servo/command`` i
 (about 6 ms). The largest gap between the plant's samples after the kill shows a stall of the
 surviving process (Fast DDS's shared memory has been seen to stall it for about 1 s).
 
-Transports, one after the other in the same run, chosen with ``FASTDDS_BUILTIN_TRANSPORTS``
-for every process: ``DEFAULT`` (shared memory and UDP on loopback) and ``UDPv4`` (UDP only).
+Transports, one after the other in the same run, chosen for every process by the profiles of
+``benchmarks/profiles.py``: ``udp`` (``config/fastdds.xml``, the default) and ``shm``.
 
     .venv/bin/python benchmarks/kills.py                   # 20 repeats each (about 5 minutes)
     .venv/bin/python benchmarks/kills.py --repeats 3
@@ -27,12 +27,14 @@ os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
 os.environ.setdefault('ROS_DOMAIN_ID', str(31 + os.getpid() % 60))
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, 'benchmarks'))
 
 from ceva_ros.core.scenario import Scenario  # noqa: E402
 from ceva_ros.harness import Graph  # noqa: E402
 from ceva_ros.ros import topics  # noqa: E402
 from ceva_ros.ros.codec import JointCodec  # noqa: E402
 from ceva_ros.ros.timesource import spin_until  # noqa: E402
+import profiles  # noqa: E402
 
 OPEN_M, SEATED_M = 6.5e-3, 0.05e-3
 BOUND_MS = 20 + 20 + 8
@@ -76,17 +78,17 @@ def main(argv=None) -> int:
     """Print the table."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument('--repeats', type=int, default=20)
-    ap.add_argument('--transports', default='DEFAULT,UDPv4')
+    ap.add_argument('--transports', default=','.join(profiles.NAMES))
     args = ap.parse_args(argv)
     print(f'settings: bench layout, real time, 40 degC, 600 rpm, open loop, input_timeout_s '
           f'20 ms; {args.repeats} kills per transport; bound {BOUND_MS} ms; '
           f'ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]}; {os.cpu_count()} cores')
     rows = {}
     for transport in args.transports.split(','):
-        os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = transport
+        profiles.use(transport)
         out = []
         for i in range(args.repeats):
-            r = one_kill(f'/kills_{transport.lower()}_{i}')
+            r = one_kill(f'/kills_{transport}_{i}')
             out.append(r)
             print(f'  {transport} {i + 1}/{args.repeats}: {r}', file=sys.stderr, flush=True)
         rows[transport] = out

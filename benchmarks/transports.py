@@ -3,8 +3,9 @@ Shared memory against UDP loopback for the bench's wires, in real time, run afte
 
 Each repeat runs ``ceva-bench run --mode realtime --groups bench --cycles N --report R`` (40
 degC, 1000 rpm, open loop) once per transport, the transports alternating, every process of the
-run on the transport chosen with ``FASTDDS_BUILTIN_TRANSPORTS``: ``DEFAULT`` (shared memory and
-UDP on loopback, Fast DDS's default) and ``UDPv4`` (UDP only). Per run, from its own report and
+run on the profile of ``benchmarks/profiles.py``: ``udp`` (``config/fastdds.xml``, the data
+between processes over UDP on loopback, the default) and ``shm`` (the same profile letting
+Fast DDS use shared memory between processes). Per run, from its own report and
 ``/proc``: the share of late cross-process samples, skipped samples, the worst one-hop latency
 p99 of any cross-process input (stamp to take, the run's histogram), and the CPU seconds of
 each group process. The seat time after a peer's kill per transport is ``benchmarks/kills.py``.
@@ -24,18 +25,16 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 sys.path.insert(0, HERE)
 
+import profiles  # noqa: E402
 from runs import _cross_taken, user_run  # noqa: E402
 
-TRANSPORTS = ('DEFAULT', 'UDPv4')
+TRANSPORTS = profiles.NAMES
 
 
 def one_run(transport: str, a) -> dict:
     """Run the real-time bench on ``transport``; return its late share, latency and CPU."""
-    os.environ['FASTDDS_BUILTIN_TRANSPORTS'] = transport
-    try:
-        r = user_run('realtime', 'bench', a.cycles, a, watch_cpu=True)
-    finally:
-        os.environ.pop('FASTDDS_BUILTIN_TRANSPORTS', None)
+    profiles.use(transport)
+    r = user_run('realtime', 'bench', a.cycles, a, watch_cpu=True)
     rep = r['report']
     s = rep['summary']
     lat = [v for t in rep['timing'].values()

@@ -72,6 +72,9 @@ def test_bench_layout_across_two_hosts_equals_one_process(two_hosts, tmp_path):
     local = run_graph(sc, 'lockstep', 'one', namespace='/mm1')['cycles']
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='SUBNET',
                FASTDDS_BUILTIN_TRANSPORTS='UDPv4', PYTHONPATH=ROOT)
+    # the entry points' profile for SUBNET (config/fastdds_network.xml), not the tests' own
+    # loopback one
+    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
     out = tmp_path / 'cycles.json'
     script = tmp_path / 'run.py'
     script.write_text(SCRIPT)
