@@ -164,11 +164,11 @@ def rejoin(g, node, attempts=3, rounds=2):
     """
     Start ``node``'s group again and check that the loop is whole, without restarting others.
 
-    Fast DDS 2.14's shared memory sometimes never delivers a running writer's data to a
-    process restarted after SIGKILL, or the restarted writer's data to a running reader, or a
-    running writer's data to anyone once a reader of it was killed (see docs/faults.md): the
-    nodes then report those inputs lost, and the group is killed and started once more, up to
-    ``attempts`` starts in all. Should inputs still be lost, the processes behind them (a
+    Over Fast DDS's shared memory a wire sometimes delivered nothing more after a SIGKILL (a
+    port whose mutex the killed process held is marked failed after 1 s; docs/faults.md). The
+    bench's profile sends the data between processes over UDP, where no restart here needed a
+    second start; should one still lose inputs, the nodes report them lost, the group is killed
+    and started once more, with a warning, up to ``attempts`` starts in all. Should inputs still be lost, the processes behind them (a
     producer several readers lose, else each reader that loses one) are started again too, with
     a warning naming them, for up to ``rounds`` rounds; the loop must then be whole.
     """
@@ -176,7 +176,7 @@ def rejoin(g, node, attempts=3, rounds=2):
         reason = restarted_whole(g, node)
         if reason is None:
             return
-        print(f'{node} started again ({attempt} of {attempts}): {reason}')
+        warnings.warn(f'{node} started again ({attempt} of {attempts}): {reason}')
         if attempt < attempts:
             g.kill(node)
     for _ in range(rounds):
