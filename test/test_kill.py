@@ -168,9 +168,10 @@ def rejoin(g, node, attempts=3, rounds=2):
     port whose mutex the killed process held is marked failed after 1 s; docs/faults.md). The
     bench's profile sends the data between processes over UDP, where no restart here needed a
     second start; should one still lose inputs, the nodes report them lost, the group is killed
-    and started once more, with a warning, up to ``attempts`` starts in all. Should inputs still be lost, the processes behind them (a
-    producer several readers lose, else each reader that loses one) are started again too, with
-    a warning naming them, for up to ``rounds`` rounds; the loop must then be whole.
+    and started once more, with a warning, up to ``attempts`` starts in all. Should inputs
+    still be lost, the processes behind them (a producer several readers lose, else each
+    reader that loses one) are started again too, with a warning naming them, for up to
+    ``rounds`` rounds; the loop must then be whole.
     """
     for attempt in range(1, attempts + 1):
         reason = restarted_whole(g, node)
