@@ -1,9 +1,10 @@
 """
 A frozen MicroAutoBox process (SIGSTOP for 2 s, then SIGCONT) is safe and measures nothing.
 
-Real time, ``bench`` layout, the paper's sensorless controller at 40 degC (K = 0 on a quiet
-machine: the valve is the reference valve). The MicroAutoBox process is stopped while the valve is
-open and continued 2 s later:
+Real time, the paper's sensorless controller at 40 degC (K = 0 on a quiet machine: the valve is
+the reference valve), in the ``bench`` layout (the MicroAutoBox process is stopped) and in the
+``each`` layout (the timing controller's own process is stopped). The process is stopped while
+the valve is open and continued 2 s later:
 
 * the plant de-energises its servo valve when ``servo/command`` is lost, so the valve is
   seated within ``input_timeout_s`` + 20 ms + its closing stroke of the plant's own samples,
@@ -24,6 +25,7 @@ from ceva_ros.harness import Graph
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import JointCodec
 from ceva_ros.ros.timesource import spin_until
+import pytest
 
 TS = 1e-3
 TIMEOUT_S = 0.02
@@ -54,13 +56,15 @@ def _opened_since(g, start, timeout):
     return spin_until(g.executor, opened, timeout)
 
 
-def test_a_frozen_microautobox_is_safe_and_measures_nothing():
+@pytest.mark.parametrize('layout', ['bench', 'each'])
+def test_a_frozen_microautobox_is_safe_and_measures_nothing(layout):
     sc = Scenario(oil_temp_c=40.0, rpm=600.0, cycles=1, controller='paper-sensorless')
     params = {'samples': 0, 'spin_margin_s': 0.0}
     channels = list(topics.topic('controller_status').channels)
     i_k, i_open, i_close = (channels.index(c) for c in
                             ('K', 'event_error_open_s', 'event_error_close_s'))
-    with Graph(sc, 'realtime', 'bench', namespace='/freeze', params={'*': params},
+    ns = f'/freeze_{layout}'
+    with Graph(sc, 'realtime', layout, namespace=ns, params={'*': params},
                watch=('valve_state', 'controller_status')) as g:
         g.release_groups()
         assert _opened_since(g, _now_k(), 20.0), 'the valve never opened'
@@ -88,7 +92,7 @@ def test_a_frozen_microautobox_is_safe_and_measures_nothing():
         ticks = [k for k in range(k_stop + 1, k_cont) if lifts.get(k) is not None]
         budget = int((TIMEOUT_S + 0.02 + CLOSING_S) / TS)
         diag = [(w.get('ticks'), w.get('skipped_samples')) for w in
-                g.collector.diag.get('/freeze/plant_emulator', [])]
+                g.collector.diag.get(f'{ns}/plant_emulator', [])]
         assert len(ticks) > budget + 500, \
             f'the plant did not run on during the freeze: {len(ticks)} samples seen; {diag}'
         assert max(lifts[k] for k in ticks[budget:]) < SEATED_M, \
@@ -112,5 +116,5 @@ def test_a_frozen_microautobox_is_safe_and_measures_nothing():
             for i in (i_open, i_close):
                 assert not abs(s[i]) > 0.05, f'a frozen cycle measured: {s[i]} s at +{k - k_stop}'
         for n in g.bench_nodes:
-            for w in g.collector.diag.get(f'/freeze/{n}', []):
+            for w in g.collector.diag.get(f'{ns}/{n}', []):
                 assert 'second_publisher' not in w.get('faults', '')

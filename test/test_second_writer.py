@@ -2,7 +2,7 @@
 A second writer on an actuating wire is found from the data; its consumer goes safe at once.
 
 An intruder publishes 12 V on ``servo/command`` on the sample grid beside the running
-controller (real time, the paper's two processes). Two samples with one stamp (or a stamp
+controller (real time: the paper's two processes, and one process per node). Two samples with one stamp (or a stamp
 going back) are two writers: the plant emulator de-energises the servo valve until there is
 one writer again, and the fault is on /diagnostics at once.
 """
@@ -13,6 +13,7 @@ import time
 from ceva_ros.core.bench import Scenario
 from ceva_ros.harness import Graph
 from ceva_ros.ros import topics
+import pytest
 from sensor_msgs.msg import JointState
 
 NS = '/second_writer'
@@ -23,12 +24,12 @@ CLOSING_SAMPLES = 30
 GOAL_OPEN_SAMPLES = 30
 
 
-def _intruder(graph, done, stats):
+def _intruder(graph, done, stats, ns):
     import rclpy
     from rclpy.context import Context
     ctx = Context()
     rclpy.init(context=ctx)
-    node = rclpy.create_node('intruder', namespace=NS, context=ctx)
+    node = rclpy.create_node('intruder', namespace=ns, context=ctx)
     pub = node.create_publisher(JointState, 'servo/command', topics.SIGNAL_PUB_QOS)
     layout = topics.topic('servo_command')
     msg = JointState(name=list(layout.channels), effort=[12.0])
@@ -55,11 +56,13 @@ def _intruder(graph, done, stats):
         rclpy.shutdown(context=ctx)
 
 
-def test_a_second_writer_on_servo_command_seats_the_valve():
+@pytest.mark.parametrize('layout', ['bench', 'each'])
+def test_a_second_writer_on_servo_command_seats_the_valve(layout):
     sc = Scenario(oil_temp_c=40.0, cycles=40, controller='open-loop')
     done, stats = threading.Event(), {}
-    with Graph(sc, 'realtime', 'bench', namespace=NS) as g:
-        t = threading.Thread(target=_intruder, args=(g, done, stats), daemon=True)
+    ns = f'{NS}_{layout}'
+    with Graph(sc, 'realtime', layout, namespace=ns) as g:
+        t = threading.Thread(target=_intruder, args=(g, done, stats, ns), daemon=True)
         t.start()
         try:
             g.run()
@@ -67,7 +70,7 @@ def test_a_second_writer_on_servo_command_seats_the_valve():
             done.set()
             t.join(10)
         rows = g.trace()['rows']
-        diag = g.collector.diag.get(f'{NS}/plant_emulator', [])
+        diag = g.collector.diag.get(f'{ns}/plant_emulator', [])
     assert stats.get('sent', 0) > 0.5 * LENGTH, stats  # (a loaded machine's thread: gaps)
     k0 = g.k0
     a, b = stats['first'] - k0, stats['last'] - k0
