@@ -2,9 +2,9 @@
 A second writer on an actuating wire is found from the data; its consumer goes safe at once.
 
 An intruder publishes 12 V on ``servo/command`` on the sample grid beside the running
-controller (real time: the paper's two processes, and one process per node). Two samples with one stamp (or a stamp
-going back) are two writers: the plant emulator de-energises the servo valve until there is
-one writer again, and the fault is on /diagnostics at once.
+controller (real time: the paper's two processes, and one process per node). Two samples with
+one stamp (or a stamp going back) are two writers: the plant emulator de-energises the servo
+valve until there is one writer again, and the fault is on /diagnostics at once.
 """
 
 import threading
