@@ -221,6 +221,8 @@ def test_a_pulse_draws_the_swept_volume_and_energy_is_supply_times_volume():
     (['--engine', 'abc', '--mode', 'offline'], 'not understood'),
     (['--engine', '4x4'], 'offline only'),
     (['--deactivate', '2@0.1'], 'needs --engine'),
+    (['--workers', '2'], 'needs --engine'),
+    (['--engine', '2x2', '--mode', 'offline', '--workers', '0'], 'out of range'),
     (['--engine', '4x4', '--mode', 'offline', '--deactivate', '5@0.1'], 'cylinders 1..4'),
     (['--engine', '4x4', '--mode', 'offline', '--timing', 'intake=600:500@0.1'], 'after'),
     (['--engine', '2x2', '--mode', 'offline', '--engine-config', '/nonexistent/e.yaml'],
@@ -274,3 +276,43 @@ def test_a_fault_on_one_valve_affects_that_valve_only_and_is_named():
         assert all(_same(r[k], q[k]) for r, q in zip(got, ref) for k in KEYS)
     with pytest.raises(EngineError, match='not a valve'):
         EngineBench(sc, '2x2', faults={'cyl3_intake1': fault})
+
+
+# -- the valves on several processes -------------------------------------------------------------
+def test_the_engine_on_two_processes_gives_the_results_of_one():
+    """
+    Valves shared between two forked processes: the report is the one-process report, exactly.
+
+    With run-time changes (a cylinder off, then an intake timing) and a fault with its
+    monitors on one valve, so that every part of the report crosses the process boundary.
+    """
+    import json
+    from ceva_ros.core.faults import load_faults
+    sc = Scenario(cycles=6, controller='improved', oil_temp_c=10.0)
+    fault = load_faults('- {fault: detector_stuck_open, target: close_detector, start_s: 0.3, '
+                        'duration_s: 0.3}')
+    changes = [EngineChange(0.25, 'deactivate', 2),
+               EngineChange(0.4, 'timing', 'intake', (20.0, 250.0))]
+    reports, seen = [], []
+    for workers in (1, 2):
+        eng = EngineBench(sc, '2x2', EngineConfig(), changes, faults={'cyl2_exhaust1': fault})
+        eng.run(lambda done, total: seen.append((workers, done, total)), workers=workers)
+        reports.append(json.dumps(eng.report(2), sort_keys=True))
+    assert reports[0] == reports[1]
+    rep = json.loads(reports[1])
+    assert rep['engine']['valves_with_monitor_events'] == ['cyl2_exhaust1']
+    assert [c['kind'] for c in rep['engine']['changes']] == ['deactivate', 'timing']
+    assert set(rep['engine']['changes'][1]['first_cycles']) == {'cyl1_intake1', 'cyl2_intake1'}
+    total = eng.total_samples() * 4
+    assert (2, total, total) in seen  # (the progress of the two processes reaches the total)
+
+
+def test_a_change_refused_on_one_process_fails_the_run_as_on_one():
+    sc = Scenario(cycles=4, controller='open-loop')
+    changes = [EngineChange(0.0, 'timing', 'cyl2_intake1', (350.0, 1000.0)),
+               EngineChange(0.3, 'timing', 'intake', (100.0, 300.0))]
+    for workers in (1, 2):
+        with pytest.raises(EngineError, match='cyl2_intake1.*before the previous cycle closes'):
+            EngineBench(sc, '2x2', EngineConfig(**NO_SPREAD), changes).run(workers=workers)
+    with pytest.raises(ValueError, match='workers=0'):
+        EngineBench(sc, '2x2').run(workers=0)

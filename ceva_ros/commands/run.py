@@ -89,6 +89,9 @@ def add_parser(sub):
                    help='from S seconds on, open and close the valves of TARGET (intake, '
                         'exhaust or a valve name, e.g. cyl2_intake1) at these crank degrees '
                         'after their firing TDC (repeatable)')
+    e.add_argument('--workers', type=int, default=None, metavar='N',
+                   help="processes the engine's valves run on, a share each (default: every "
+                        'core; 1: serial in this process); the results are the same')
     p.set_defaults(func=run)
 
 
@@ -206,8 +209,10 @@ def _engine(args, sc, settle) -> int:
         print(f'ceva-bench run: {exc}', file=sys.stderr)
         return 2
     n = len(bench.valves)
+    from ceva_ros.experiments.parallel import default_workers
+    workers = min(n, args.workers if args.workers is not None else default_workers())
     print(f'ceva-bench run: engine {layout.spec} offline (no ROS), {n} valves, '
-          f'{sc.cycles} engine cycles', file=sys.stderr)
+          f'{sc.cycles} engine cycles, on {workers} process(es)', file=sys.stderr)
     t0 = time.monotonic()
     last = [0.0]
 
@@ -217,7 +222,7 @@ def _engine(args, sc, settle) -> int:
             last[0] = now
             print(f'  {done}/{total} valve samples', file=sys.stderr)
     try:
-        bench.run(progress)
+        bench.run(progress, workers=workers)
     except EngineError as exc:  # (a change refused at its time)
         print(f'ceva-bench run: {exc}', file=sys.stderr)
         return 2
@@ -226,7 +231,7 @@ def _engine(args, sc, settle) -> int:
     samples = bench.total_samples()
     report['engine']['summary'].update(
         samples=samples, wall_s=wall, samples_per_s=samples / wall if wall > 0 else math.nan,
-        valve_samples_per_s=samples * n / wall if wall > 0 else math.nan)
+        valve_samples_per_s=samples * n / wall if wall > 0 else math.nan, workers=workers)
     print_engine_report(report)
     if args.report:
         _write_report(report, args.report)
@@ -319,7 +324,8 @@ def run(args) -> int:
         engine_only = [opt for opt, given in (
             ('--engine-config', args.engine_config), ('--deactivate', args.deactivate),
             ('--activate', args.activate), ('--timing', args.timing),
-            ('--fault-valve', args.fault_valve)) if given]
+            ('--fault-valve', args.fault_valve),
+            ('--workers', args.workers is not None)) if given]
         if args.engine is None and engine_only:
             raise checks.UsageError(f'{engine_only[0]}: needs --engine CxV')
         if args.engine is not None:
@@ -330,6 +336,7 @@ def run(args) -> int:
                                ('--params-file', args.params_file)):
                 if given:
                     raise checks.UsageError(f'{opt}: not with --engine (docs/engine.md)')
+            checks.number('--workers', args.workers, low=1)
             if bool(args.faults) != bool(args.fault_valve):
                 raise checks.UsageError('--faults and --fault-valve: with --engine, give both '
                                         '(the faults go into that valve only)')

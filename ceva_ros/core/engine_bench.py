@@ -199,20 +199,27 @@ class EngineBench:
                               f'nor a valve of the engine ({names[0]} .. {names[-1]})')
         raise EngineError(f'change {change.kind!r}: one of deactivate, activate, timing')
 
-    def apply(self, change: EngineChange) -> Dict[str, int]:
+    def apply(self, change: EngineChange,
+              among: Optional[Sequence[str]] = None) -> Dict[str, int]:
         """
         Apply ``change`` now (between samples); return valve -> the first cycle it changes.
 
-        All or nothing: a timing refused for one valve (:class:`EngineError`) changes none.
+        ``among``: only the valves of these names (default: all). All or nothing: a timing
+        refused for one valve (:class:`EngineError`) changes none.
         """
         targets = self._targets(change)
+        if among is not None:
+            targets = [n for n in targets if n in among]
         firsts = {}
         if change.kind == 'timing':
             saved = {n: (list(self.ecu(n)._timings), self.ecu(n).timing,
                          self.ecu(n)._next_start) for n in targets}
             try:
                 for n in targets:
-                    firsts[n] = self.ecu(n).set_timing(*change.value)
+                    try:
+                        firsts[n] = self.ecu(n).set_timing(*change.value)
+                    except EngineError as exc:
+                        raise EngineError(f'{n}: {exc}') from None
             except EngineError:
                 for n, (timings, timing, nxt) in saved.items():
                     ecu = self.ecu(n)
@@ -248,23 +255,82 @@ class EngineBench:
         return int(round(self.ecu_config.start_offset_s / self.Ts)) + \
             (self.scenario.cycles + extra) * self.cycle_samples + 5
 
-    def run(self, progress=None) -> 'EngineBench':
-        """Run every valve to the end, applying the changes at their samples."""
+    def run(self, progress=None, workers: int = 1) -> 'EngineBench':
+        """
+        Run every valve to the end, applying the changes at their samples.
+
+        ``progress(done, total)``: valve samples run so far. ``workers`` > 1 runs the valves
+        on that many forked processes, each a contiguous share of them (the valves are
+        independent between the run-time changes, which every process applies to its own):
+        the results are the same, bit for bit, as one process gives. After such a run the
+        results live in :meth:`report` and :meth:`valve_cycles` only; the valves' benches
+        (:attr:`benches`) stay as built.
+        """
+        if int(workers) < 1:
+            raise ValueError(f'parameter workers={workers!r} out of range: allowed [1, inf)')
+        names = [v.name for v in self.valves]
+        workers = min(int(workers), len(names))
+        if workers > 1:
+            return self._run_forked(names, progress, workers)
+        self._run_valves(names, progress)
+        return self
+
+    def _stops(self) -> List[tuple]:
         n = self.total_samples()
         stops = [(int(math.ceil(c.time_s / self.Ts - 1e-9)), c) for c in self.changes]
         stops.append((n, None))
+        return [(min(k, n), c) for k, c in stops]
+
+    def _run_valves(self, names: Sequence[str], progress=None) -> None:
+        """Run the valves ``names`` to the end (the changes applied to those of them)."""
+        benches = [self.benches[name] for name in names]
+        total = self.total_samples() * len(benches)
         done = 0
-        for k_stop, change in stops:
-            k_stop = min(k_stop, n)
+        for k_stop, change in self._stops():
             if k_stop > self.k:
-                for i, bench in enumerate(self.benches.values()):
+                for i, bench in enumerate(benches):
                     bench._advance(k_stop - self.k)
                     if progress is not None:
-                        progress(done + (i + 1) * (k_stop - self.k), n * len(self.benches))
-                done += (k_stop - self.k) * len(self.benches)
+                        progress(done + (i + 1) * (k_stop - self.k), total)
+                done += (k_stop - self.k) * len(benches)
                 self.k = k_stop
             if change is not None:
-                self.apply(change)
+                self.apply(change, names)
+
+    def _run_forked(self, names: List[str], progress, workers: int) -> 'EngineBench':
+        import multiprocessing
+        global _FORKED
+        share = [names[i * len(names) // workers:(i + 1) * len(names) // workers]
+                 for i in range(workers)]
+        ctx = multiprocessing.get_context('fork')
+        done = ctx.Array('q', workers, lock=False)  # (valve samples run, one slot per share)
+        total = self.total_samples() * len(names)
+        _FORKED = (self, done)
+        try:
+            with ctx.Pool(workers) as pool:
+                pending = pool.map_async(_forked_share, enumerate(share), chunksize=1)
+                while not pending.ready():
+                    pending.wait(0.5)
+                    if progress is not None:
+                        progress(min(sum(done), total), total)
+                parts = pending.get()
+        finally:
+            _FORKED = None
+        for part in parts:
+            if isinstance(part, EngineError):  # (a change refused at its time)
+                raise part
+        self._results = {}
+        for part in parts:
+            self._results.update(part['valves'])
+        self.applied = []
+        for i, entry in enumerate(parts[0]['applied']):
+            firsts = {}
+            for part in parts:
+                firsts.update(part['applied'][i]['first_cycles'])
+            self.applied.append(dict(entry, first_cycles=firsts))
+        self.k = self.total_samples()
+        if progress is not None:
+            progress(total, total)
         return self
 
     # -- results -------------------------------------------------------------------------------
@@ -279,8 +345,23 @@ class EngineBench:
         vols = np.fromiter((r[1].supplied_volume_m3 for r in rows), float, len(rows))
         return np.concatenate(([0.0], np.cumsum(vols))), (rows[0][0] if rows else 0), len(rows)
 
+    def _valve_result(self, name: str) -> Dict[str, Any]:
+        """Return valve ``name``'s results: its cycles, energy per engine cycle, monitors."""
+        got = getattr(self, '_results', None)
+        if got is not None:
+            return got[name]
+        bench = self.benches[name]
+        return {'cycles': self._cycles_of(name),
+                'energy': self._cycle_energy(name, self.ecu_config.start_offset_s,
+                                             120.0 / self.scenario.rpm, self.scenario.cycles),
+                'monitor_events': bench.monitor_events(),
+                'faults': [f.to_entry() for f in bench.faults or ()]}
+
     def valve_cycles(self, name: str) -> List[Dict[str, Any]]:
         """Return valve ``name``'s per-cycle rows (see the module docstring)."""
+        return self._valve_result(name)['cycles']
+
+    def _cycles_of(self, name: str) -> List[Dict[str, Any]]:
         rows = self.benches[name].cycles()
         cum, k0, n = self._supplied(name)
         ts = self.Ts
@@ -321,11 +402,11 @@ class EngineBench:
         worst = {'opening_error_ms_max': 0.0, 'closing_error_ms_max': 0.0}
         energy = np.zeros(self.scenario.cycles)
         cycle_s = 120.0 / self.scenario.rpm
-        start = self.ecu_config.start_offset_s
         missing = 0
         monitor_events: List[Dict[str, Any]] = []
         for v in self.valves:
-            rows = self.valve_cycles(v.name)
+            result = self._valve_result(v.name)
+            rows = result['cycles']
             summary = summarize(rows, settle)
             for key in worst:
                 x = summary.get(key, math.nan)
@@ -333,8 +414,8 @@ class EngineBench:
                     worst[key] = max(worst[key], x)
             missing += summary.get('opening_events_missing', 0) + summary.get(
                 'closing_events_missing', 0)
-            energy += self._cycle_energy(v.name, start, cycle_s, len(energy))
-            events = [dict(e, valve=v.name) for e in self.benches[v.name].monitor_events()]
+            energy += result['energy']
+            events = [dict(e, valve=v.name) for e in result['monitor_events']]
             monitor_events.extend(events)
             valves[v.name] = {
                 'cylinder': v.cylinder, 'kind': v.kind, 'phase_deg': v.phase_deg,
@@ -343,7 +424,7 @@ class EngineBench:
                 'supply_pressure_pa': self.supply_pa[v.name],
                 'cycles': rows, 'summary': summary}
             if self.monitored:
-                valves[v.name]['faults'] = [f.to_entry() for f in self.benches[v.name].faults]
+                valves[v.name]['faults'] = result['faults']
                 valves[v.name]['monitor_events'] = events
         settled = energy[settle:] if len(energy) > settle else energy
         per_cycle = float(np.mean(settled)) if len(settled) else math.nan
@@ -368,3 +449,22 @@ class EngineBench:
             engine['valves_with_monitor_events'] = sorted({e['valve'] for e in monitor_events
                                                            if e['event'] == 'raised'})
         return {'scenario': self.scenario.to_dict(), 'engine': engine, 'valves': valves}
+
+
+#: the engine a forked worker runs its share of, and the shared count of valve samples run
+_FORKED = None
+
+
+def _forked_share(share):
+    """Run share ``(i, names)`` of the engine this process was forked with; return results."""
+    i, names = share
+    engine, done = _FORKED
+
+    def progress(n, total):
+        done[i] = n  # (the share's own slot: one writer, and the parent reads)
+    try:
+        engine._run_valves(names, progress)
+    except EngineError as exc:
+        return exc
+    return {'valves': {n: engine._valve_result(n) for n in names},
+            'applied': engine.applied}
