@@ -37,16 +37,23 @@ SIGNAL_PUB_QOS = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=SIGNAL_DEPTH,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-#: Subscribers of 1 kHz signals in real time: reliable, keep_last(100), volatile (live data).
+#: Subscribers of 1 kHz signals in real time: best effort, keep_last(100), volatile (live
+#: data). A real-time block samples the newest value at k * Ts and holds it when a sample is
+#: late, so a repair of a lost sample would come too late to be used; a best-effort reader
+#: sends no acknowledgements and the writer keeps no repair state for it, which takes about a
+#: tenth of each group's CPU off the 1 kHz path (docs/benchmarks.md). On loopback a sample
+#: is lost only when the reader does not read for longer than its socket buffer holds.
 SIGNAL_SUB_QOS_REALTIME = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=SIGNAL_DEPTH,
-    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+    reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.VOLATILE)
 
 #: Subscribers of 1 kHz signals in lockstep: transient_local, so no sample is lost to discovery.
 SIGNAL_SUB_QOS_LOCKSTEP = SIGNAL_PUB_QOS
 
 #: Event topics (one message per detected event): reliable, keep_last(100), volatile.
-EVENT_QOS = SIGNAL_SUB_QOS_REALTIME
+EVENT_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=SIGNAL_DEPTH,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
 #: ``/diagnostics``: reliable, keep_last(10), volatile (the ROS default).
 DIAGNOSTICS_QOS = QoSProfile(
