@@ -267,3 +267,30 @@ def test_a_late_sample_holds_the_newest_one_and_reports_its_age(graph):
     values = {kv.key: kv.value for kv in plant.diagnostic_status().values}
     assert values['late servo/command'] == '2'
     assert values['held_age_max servo/command'] == '2'
+
+
+def test_a_best_effort_writer_drives_the_real_time_plant(graph):
+    """
+    A user's node publishing servo/command best effort (the sensor-data QoS) reaches the plant.
+
+    Real-time inputs subscribe best effort, so a best-effort writer matches them (a reliable
+    reader would not match it, and the valve would stay seated): 12 V opens the valve to
+    its full lift, 0 V seats it again.
+    """
+    from rclpy.qos import qos_profile_sensor_data
+    ctx, ex, nodes = graph
+    plant = PlantEmulatorNode(context=ctx, parameter_overrides=[
+        Parameter('input_timeout_s', value=0.05)])
+    bench = Bench(ctx)
+    t = topics.topic('servo_command')
+    bench.destroy_publisher(bench.pub)
+    bench.pub = bench.create_publisher(t.msg_type, t.name, qos_profile_sensor_data)
+    nodes.extend([plant, bench])
+    ex.add_node(plant)
+    ex.add_node(bench)
+    assert spin_until(ex, lambda: plant.command.subscription.get_publisher_count() > 0, 10.0)
+    bench.volts = 12.0
+    assert spin_until(ex, lambda: bench.lift and bench.lift[-1] > 7.0e-3, 10.0), \
+        f'the valve did not open: lift {bench.lift[-1:] or "none"}'
+    bench.volts = 0.0
+    assert spin_until(ex, lambda: bench.lift[-1] <= 1e-6, 10.0)
