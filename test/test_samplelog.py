@@ -56,6 +56,36 @@ def test_a_log_file_is_read_up_to_its_last_complete_chunk(tmp_path):
     assert reader.done == {}  # its last chunk never completed
 
 
+def test_a_file_log_keeps_in_memory_only_what_its_file_does_not_hold(tmp_path):
+    """10,000 samples in chunks of 250: memory holds at most a chunk, the file holds all."""
+    path = str(tmp_path / 'g.3.samples')
+    log = SampleLog('g', path, flush_samples=250)
+    out = log.output('valve_state').append
+    taken = log.taken('servo_command').append
+    late = log.gap('plant_emulator servo/command').append
+    most = 0
+    for k in range(10_000):
+        out(_payload(k))
+        taken(b'%d' % k)
+        if k % 7 == 0:
+            late(k)
+        log.after_sample(k)
+        most = max(most, len(log.outputs['valve_state']), len(log.inputs['servo_command']))
+    assert most <= 251
+    log.finish(k0=0, ticks=10_000)
+    assert log.outputs['valve_state'] == [] and log.inputs['servo_command'] == []
+    reader = LogReader(str(tmp_path))
+    reader.update()
+    assert reader.outputs['valve_state'] == [_payload(k) for k in range(10_000)]
+    assert reader.inputs['servo_command'] == [b'%d' % k for k in range(10_000)]
+    assert reader.gaps['plant_emulator servo/command'] == list(range(0, 10_000, 7))
+    mem = SampleLog('h')  # (in memory: an in-process group's log keeps everything)
+    mem.output('valve_state').extend(_payload(k) for k in range(300))
+    for k in range(300):
+        mem.after_sample(k)
+    assert len(mem.outputs['valve_state']) == 300
+
+
 def test_the_reader_follows_a_log_as_it_grows_and_sees_its_end(tmp_path):
     log = SampleLog('g', str(tmp_path / 'g.2.samples'), flush_samples=5)
     reader = LogReader(str(tmp_path))

@@ -31,6 +31,8 @@ class SampleLog:
     ``outputs[key]``: the payloads the group's nodes published on wire ``key``, in publication
     order; ``inputs[key]``: the raw CDR messages the process took from DDS on ``key``.
     ``path``: the file the chunks go to (None: kept in memory only, for an in-process group).
+    A file log keeps in memory only what its file does not hold yet: every chunk written is
+    dropped from these lists.
     """
 
     def __init__(self, name: str, path: Optional[str] = None,
@@ -96,6 +98,24 @@ class SampleLog:
         pickle.dump(chunk, self._file, protocol=pickle.HIGHEST_PROTOCOL)
         self._file.flush()
         self.chunks += 1
+        self._release()
+
+    def _release(self) -> None:
+        """
+        Drop what the file holds now, in place (the appenders keep their lists).
+
+        A file log holds in memory only the samples since its last chunk, so a long run's
+        process does not grow. It also keeps the run's records out of Python's garbage
+        collector: a young generation filled with a second of records took a 1.5-6 ms
+        collection pause in the 1 kHz loop, about once a second (docs/benchmarks.md).
+        """
+        for kind, lists in (('outputs', self.outputs), ('inputs', self.inputs),
+                            ('gaps', self.gaps)):
+            for key, items in lists.items():
+                sent = self._sent.get((kind, key), 0)
+                if sent:
+                    del items[:sent]
+                    self._sent[(kind, key)] = 0
 
     def finish(self, **meta) -> None:
         """Write the last chunk, marked ``done`` with ``meta`` (once; later calls do nothing)."""
