@@ -414,7 +414,7 @@ def run(args) -> int:
             faults_file=args.faults, discovery_timeout_s=120.0 if args.external else 30.0,
             namespace=args.namespace, domain_id=domain, settle=settle, progress=progress,
             log=lambda t: print(t, file=sys.stderr), live=live,
-            params=params)
+            params=params, yield_cpu=True)
     except paramcheck.ParamsRefused as exc:  # (the scenario's values: before any start)
         _stop_live(live, 0.0)
         return checks.refuse('ceva-bench run', checks.UsageError(str(exc)))

@@ -45,6 +45,12 @@ FINAL_RECORD_S = 3.0
 #: Refusals of an external node's wire for the other time mode's reason that name it.
 EXTERNAL_REFUSED_MIN = 50
 EXTERNAL_MARK = 'external: '
+#: A real-time run with every group in another process: seconds between two reads of the
+#: groups' records (each read unpickles their new chunks: a burst of CPU that, every 50 ms,
+#: took a core from a sample loop often enough to make its samples late).
+REALTIME_FOLLOW_S = 1.0
+#: How much ``Graph.run(yield_cpu=True)`` lowers the watching thread's priority (nice).
+OBSERVER_NICE = 10
 
 
 def node_params(scenario: Scenario, mode: str, reference=None) -> Dict[str, Dict[str, Any]]:
@@ -588,7 +594,7 @@ class Graph:
         return spin_until(self.executor, condition, timeout_s, step_s=0.05)
 
     def run(self, samples: Optional[int] = None, timeout_s: Optional[float] = None,
-            progress=None, live=None) -> None:
+            progress=None, live=None, yield_cpu: bool = False) -> None:
         """
         Run ``samples`` samples (default: the scenario's cycles) and take the groups' records.
 
@@ -598,8 +604,22 @@ class Graph:
         ``live``: an object whose ``feed(graph)`` takes what the records hold so far, called
         each time the wait loop checks the run (between samples for the in-process group,
         about every 50 ms otherwise) and once at the end (:class:`.live.LiveView`).
+
+        A real-time run whose groups all run in other processes is watched lightly, so that
+        watching it does not take the cores from its sample loops: the groups' records are
+        read every :data:`REALTIME_FOLLOW_S` (every 50 ms with a live view, in lockstep and
+        with a group in this process), and with ``yield_cpu`` this thread's scheduling
+        priority is lowered by :data:`OBSERVER_NICE` for good (``ceva-bench run`` does;
+        docs/benchmarks.md).
         """
         n = samples if samples is not None else self.planned
+        watched_lightly = not self.lockstep and not self.in_process and live is None
+        follow_s = REALTIME_FOLLOW_S if watched_lightly else 0.05
+        if watched_lightly and yield_cpu:
+            try:
+                os.nice(OBSERVER_NICE)
+            except OSError:  # pragma: no cover - a platform without nice
+                pass
         t0 = time.monotonic()
         budget = timeout_s if timeout_s is not None else max(60.0, n * self.ts * 20.0)
         if self.group is not None and self.params['*'].get('samples', n):
@@ -616,7 +636,7 @@ class Graph:
                 live.feed(self)
             now = time.monotonic()
             own_only = self.group is not None and not procs
-            if now - last[1] < 0.05 and not (own_only and self.group.clock.done):
+            if now - last[1] < follow_s and not (own_only and self.group.clock.done):
                 return False
             last[1] = now
             self.logs.update()
@@ -803,13 +823,15 @@ def run_graph(scenario: Scenario, mode: str = 'lockstep', groups='one', record=N
 
     ``record``: a bag directory to write the run's bag to (from the groups' records, after the
     run); the report's ``bag`` then says what was written, or the ``error`` that kept it from
-    being written (the report is returned all the same). ``live``: see :meth:`Graph.run`.
+    being written (the report is returned all the same). ``live``, ``yield_cpu``: see
+    :meth:`Graph.run`.
     """
     settle = kwargs.pop('settle', 0)
     progress = kwargs.pop('progress', None)
     live = kwargs.pop('live', None)
+    yield_cpu = kwargs.pop('yield_cpu', False)
     with Graph(scenario, mode, groups, **kwargs) as g:
-        g.run(progress=progress, live=live)
+        g.run(progress=progress, live=live, yield_cpu=yield_cpu)
         report = g.report(settle)
         if record is not None:
             try:
