@@ -166,3 +166,33 @@ def test_time_reference_and_clock():
     cref = Clock()
     cref.clock.sec, cref.clock.nanosec = 9, 10
     assert ClockCodec.unpack(serialize_message(cref)) == (9, 10)
+
+
+def test_diagnostic_array_is_what_rclpy_serializes():
+    """
+    A DiagnosticArray packed from plain values reads back as the message rclpy would build.
+
+    Random statuses (unicode, empty strings and lists, every level), bytes of rclpy's own
+    length (Fast CDR leaves padding bytes uninitialised, so the bytes may differ there).
+    """
+    from ceva_ros.ros.codec import DiagnosticArrayCodec
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    rng = random.Random(7)
+
+    def text(n):
+        return ''.join(rng.choice('abcXYZ_/ 0.9\u00e9\u2699') for _ in range(rng.randint(0, n)))
+    for trial in range(200):
+        statuses = [(rng.randint(0, 3), text(20), text(30), text(7),
+                     [(text(15), text(9)) for _ in range(rng.randint(0, 6))])
+                    for _ in range(rng.randint(0, 3))]
+        arr = DiagnosticArray()
+        arr.header.stamp.sec = 7 * trial - 100
+        arr.header.stamp.nanosec = 1_234_567 * trial
+        arr.header.frame_id = text(5)
+        arr.status = [DiagnosticStatus(level=bytes([lv]), name=n, message=m, hardware_id=h,
+                                       values=[KeyValue(key=k, value=v) for k, v in kv])
+                      for lv, n, m, h, kv in statuses]
+        data = DiagnosticArrayCodec.pack(arr.header.stamp.sec, arr.header.stamp.nanosec,
+                                         statuses, arr.header.frame_id)
+        assert len(data) == len(serialize_message(arr))
+        assert deserialize_message(data, DiagnosticArray) == arr, trial

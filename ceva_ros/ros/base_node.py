@@ -25,8 +25,9 @@ from ceva_ros.core.paramspec import ParamSpec
 from ceva_ros.core.plugins import block_param_specs, load_block_class, PluginError
 from ceva_ros.core.topology import inputs_of
 from ceva_ros.ros import topics
-from ceva_ros.ros.codec import finite, InputRefused, joint_values
-from ceva_ros.ros.diagnostics import Faults, Histogram, node_status, NodeSnapshot
+from ceva_ros.ros.codec import DiagnosticArrayCodec, finite, InputRefused, joint_values
+from ceva_ros.ros.diagnostics import (Faults, Histogram, node_status, NodeSnapshot,
+                                      status_fields)
 from ceva_ros.ros.duplicates import live_nodes_named, live_publishers
 from ceva_ros.ros.faults import node_fault_specs, NodeFaults
 from ceva_ros.ros.group import GROUP_PARAMS, ProcessGroup
@@ -109,6 +110,8 @@ BLOCK_CLASS_SPEC = ParamSpec(
 
 #: /diagnostics on change: at most one extra publication per this many ns of steady time.
 DIAG_ON_CHANGE_NS = 50_000_000
+#: The phase between the periodic /diagnostics of two nodes of one process group (s).
+DIAGNOSTICS_STAGGER_S = 0.1
 
 #: Lockstep: a sample that has waited this long (s of wall time) for an input of a node is a
 #: fault of that node (``lockstep_stalled``), so that a dead producer shows in the health view.
@@ -202,8 +205,17 @@ class CevaNode(Node):
             self.create_subscription(t.msg_type, t.name, self._on_run_end, t.sub_qos())
         self._diag_pub = self.create_publisher(
             DiagnosticArray, topics.topic('diagnostics').name, topics.DIAGNOSTICS_QOS)
-        self._diag_timer = self.create_timer(
-            self.params['diagnostics_period_s'], self.publish_diagnostics, clock=self._steady)
+        # the nodes of a group publish at staggered phases of the period (node i of the group
+        # DIAGNOSTICS_STAGGER_S x i later), so that no sample serves all of them at once
+        phase = len(group.nodes) * DIAGNOSTICS_STAGGER_S
+        period = self.params['diagnostics_period_s']
+        self._diag_timer = self.create_timer(period, self.publish_diagnostics,
+                                             clock=self._steady, autostart=not phase)
+        if phase:
+            def begin():
+                self.destroy_timer(self._diag_begin)
+                self._diag_timer.reset()
+            self._diag_begin = self.create_timer(phase % period, begin, clock=self._steady)
         group.add(self)
 
     def _block_class_specs(self, taken) -> List[ParamSpec]:
@@ -593,9 +605,8 @@ class CevaNode(Node):
     def _publish_diagnostics(self) -> None:
         try:
             self.check_clashes()  # (and the time mode's own checks: the lockstep stall)
-            arr = DiagnosticArray()
-            arr.header.stamp = self.get_clock().now().to_msg()
-            arr.status = [self.diagnostic_status()]
-            self._diag_pub.publish(arr)
+            sec, nsec = divmod(self.get_clock().now().nanoseconds, 1_000_000_000)
+            self._diag_pub.publish(DiagnosticArrayCodec.pack(
+                sec, nsec, [status_fields(self.snapshot())]))
         except Exception as exc:  # pragma: no cover - diagnostics never crash the node
             self.get_logger().error(f'diagnostics failed: {exc}')

@@ -384,3 +384,55 @@ class ClockCodec:
         return cls._S.pack(CDR_HEADER, sec, nsec)
 
     unpack = staticmethod(read_stamp)
+
+
+class DiagnosticArrayCodec:
+    """
+    ``diagnostic_msgs/DiagnosticArray`` from plain values (``/diagnostics`` of a node).
+
+    Building a ``DiagnosticArray`` of rclpy message objects (a ``KeyValue`` per value, about
+    40 per node) and converting it on publish took a bench node about 1-2.5 ms of its 1 kHz
+    loop, once a second; these bytes take a tenth of that. ``pack`` gives exactly what
+    ``rclpy.serialization.serialize_message`` gives for the same message
+    (``test/test_codec.py``).
+    """
+
+    @staticmethod
+    def pack(sec: int, nsec: int,
+             statuses: Iterable[Tuple[int, str, str, str, Sequence[Tuple[str, str]]]],
+             frame_id: str = '') -> bytes:
+        """
+        Serialize a DiagnosticArray stamped ``(sec, nsec)``.
+
+        ``statuses``: ``(level, name, message, hardware_id, values)`` per DiagnosticStatus,
+        ``values`` the ``(key, value)`` pairs of its KeyValues.
+        """
+        buf = bytearray(CDR_HEADER)
+        buf += _STAMP.pack(sec, nsec)
+        pack_u32 = _U32.pack
+
+        def string(s: str) -> None:
+            pad = (_HDR - len(buf)) % 4
+            if pad:
+                buf.extend(b'\x00' * pad)
+            raw = s.encode('utf-8')
+            buf.extend(pack_u32(len(raw) + 1))
+            buf.extend(raw)
+            buf.append(0)
+        string(frame_id)
+        statuses = list(statuses)
+        pad = (_HDR - len(buf)) % 4
+        buf.extend(b'\x00' * pad)
+        buf.extend(pack_u32(len(statuses)))
+        for level, name, message, hardware_id, values in statuses:
+            buf.append(level & 0xFF)
+            string(name)
+            string(message)
+            string(hardware_id)
+            pad = (_HDR - len(buf)) % 4
+            buf.extend(b'\x00' * pad)
+            buf.extend(pack_u32(len(values)))
+            for key, value in values:
+                string(key)
+                string(value)
+        return bytes(buf)

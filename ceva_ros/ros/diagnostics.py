@@ -153,8 +153,29 @@ class NodeSnapshot:
     extra: Tuple[Tuple[str, str], ...] = field(default=())
 
 
+#: DiagnosticStatus levels as integers (the message's constants are ``bytes``).
+OK, WARN, ERROR = 0, 1, 2
+
+
 def node_status(snap: NodeSnapshot) -> DiagnosticStatus:
     """Return the DiagnosticStatus (what /diagnostics carries) of a node's snapshot."""
+    level, name, message, hardware_id, values = status_fields(snap)
+    st = DiagnosticStatus()
+    st.level = bytes([level])
+    st.name = name
+    st.message = message
+    st.hardware_id = hardware_id
+    st.values = [KeyValue(key=k, value=v) for k, v in values]
+    return st
+
+
+def status_fields(snap: NodeSnapshot) -> Tuple[int, str, str, str, List[Tuple[str, str]]]:
+    """
+    Return a node's DiagnosticStatus as plain values.
+
+    ``(level, name, message, hardware_id, values)``, ``values`` its ``(key, value)`` pairs:
+    what :class:`ceva_ros.ros.codec.DiagnosticArrayCodec` serializes with no message objects.
+    """
     devs = sorted(snap.period_devs_ns)
     late = sum(i.late for i in snap.inputs)
     warnings = dict(snap.warnings)
@@ -199,22 +220,18 @@ def node_status(snap: NodeSnapshot) -> DiagnosticStatus:
         values.append(('lockstep_next_sample', snap.lockstep_next_sample))
         values.append(('lockstep_waiting_for', ', '.join(snap.lockstep_waiting_for)))
     values.extend(snap.extra)
-    st = DiagnosticStatus()
-    st.name = snap.fqn
-    st.hardware_id = snap.namespace
     if snap.faults_active:
-        st.level = DiagnosticStatus.ERROR
-        st.message = 'fault: ' + ', '.join(sorted(snap.faults_active))
+        level = ERROR
+        message = 'fault: ' + ', '.join(sorted(snap.faults_active))
     elif snap.new_refused or snap.new_late or warnings or snap.faults_in_window:
-        st.level = DiagnosticStatus.WARN
-        st.message = '; '.join(
+        level = WARN
+        message = '; '.join(
             ([f'fault {", ".join(snap.faults_in_window)} raised and cleared']
              if snap.faults_in_window else []) +
             ([f'{snap.new_refused} input(s) refused'] if snap.new_refused else []) +
             ([f'{snap.new_late} cross-process sample(s) late'] if snap.new_late else []) +
             [f'{k}: {v}' for k, v in sorted(warnings.items())])
     else:
-        st.level = DiagnosticStatus.OK
-        st.message = 'ok'
-    st.values = [KeyValue(key=k, value=v) for k, v in values]
-    return st
+        level = OK
+        message = 'ok'
+    return level, snap.fqn, message, snap.namespace, values
