@@ -86,6 +86,33 @@ def test_a_file_log_keeps_in_memory_only_what_its_file_does_not_hold(tmp_path):
     assert len(mem.outputs['valve_state']) == 300
 
 
+def test_a_log_in_memory_keeps_the_young_generation_small():
+    """
+    An in-process group's log collects the youngest generation itself, a few hundred objects
+    at a time, so the collector never faces a second of records at once in the 1 kHz loop.
+
+    Automatic collection is held off (a threshold of 100,000) to see the log's own: without
+    it the young generation would grow by the 20 new tuples of each of the 2,000 samples.
+    """
+    import gc
+    before = gc.get_threshold()
+    gc.collect()
+    gc.set_threshold(100_000, 50, 1_000_000_000)
+    try:
+        log = SampleLog('h')
+        outs = [log.output(key).append for key in list(WIRES)[:4]]
+        most = 0
+        for k in range(2_000):
+            for out in outs:
+                out(_payload(k))
+            log.after_sample(k)
+            most = max(most, gc.get_count()[0])
+    finally:
+        gc.set_threshold(*before)
+    assert len(log.outputs[list(WIRES)[0]]) == 2_000  # (kept: the run's report reads them)
+    assert most < 2_500, f'the young generation reached {most} objects'
+
+
 def test_the_reader_follows_a_log_as_it_grows_and_sees_its_end(tmp_path):
     log = SampleLog('g', str(tmp_path / 'g.2.samples'), flush_samples=5)
     reader = LogReader(str(tmp_path))

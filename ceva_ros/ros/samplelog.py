@@ -16,12 +16,16 @@ between two chunks loses at most the samples since the last one, and a reader ta
 complete chunk (:func:`read_log`), so a truncated file is read up to its last whole chunk.
 """
 
+import gc
 import os
 import pickle
 from typing import Any, Dict, Iterator, List, Optional
 
 #: Samples between two chunks a group writes to its file.
 FLUSH_SAMPLES = 250
+#: Samples between two collections of Python's youngest generation by a log kept in memory
+#: (about 500 young objects: a collection of some 50 us).
+YOUNG_SAMPLES = 50
 
 
 class SampleLog:
@@ -51,6 +55,7 @@ class SampleLog:
         self._next_flush: Optional[int] = None
         self.finished = False
         self.chunks = 0
+        self._young = 0
 
     def output(self, key: str) -> list:
         """Return the list an output of wire ``key`` appends its payloads to."""
@@ -65,7 +70,19 @@ class SampleLog:
         return self.gaps.setdefault(label, [])
 
     def after_sample(self, k: int) -> None:
-        """After sample ``k``: write a chunk when :attr:`flush_samples` have run since the last."""
+        """
+        After sample ``k``: write a chunk when :attr:`flush_samples` have run since the last.
+
+        A log kept in memory (an in-process group's) collects Python's youngest generation
+        itself every :data:`YOUNG_SAMPLES` samples, right after a sample: its records (about
+        ten new tuples a sample) would otherwise fill the generation in about a second, and
+        its collection would then pause the 1 kHz loop for 1.5-6 ms at a moment of its own.
+        """
+        if self.path is None:
+            self._young += 1
+            if self._young >= YOUNG_SAMPLES:
+                self._young = 0
+                gc.collect(0)
         nxt = self._next_flush
         if nxt is None:
             self._next_flush = k + self.flush_samples
