@@ -90,8 +90,9 @@ def test_a_log_in_memory_keeps_the_young_generation_small():
     """
     An in-process group's log collects the youngest generation itself, a little at a time.
 
-    So the collector never faces a second of records at once in the 1 kHz loop. Automatic collection is held off (a threshold of 100,000) to see the log's own: without
-    it the young generation would grow by the 20 new tuples of each of the 2,000 samples.
+    So the collector never faces a second of records at once in the 1 kHz loop. Automatic
+    collection is held off (a threshold of 100,000) to see the log's own: without it the
+    young generation would grow by the 20 new tuples of each of the 2,000 samples.
     """
     import gc
     before = gc.get_threshold()
