@@ -35,7 +35,7 @@ def _intruder(graph, done, stats, ns):
     msg = JointState(name=list(layout.channels), effort=[12.0])
     try:
         while graph.k0 is None and not done.is_set():
-            time.sleep(0.01)
+            done.wait(0.01)  # (until the graph releases sample 0, or the run ends)
         k0 = graph.k0
         first = last = None
         while not done.is_set():
@@ -49,7 +49,7 @@ def _intruder(graph, done, stats, ns):
                 first = k if first is None else first
                 last = k
                 stats['sent'] = stats.get('sent', 0) + 1
-            time.sleep(0.0002)
+            done.wait(0.0002)  # (pacing: one message per 1 ms sample of the grid)
         stats['first'], stats['last'] = first, last
     finally:
         node.destroy_node()

@@ -96,7 +96,7 @@ def _align(offset: int, n: int) -> int:
 
 
 class _Writer:
-    """Zero-padded CDR writer used to build templates (offsets relative to the header)."""
+    """Zero-padded CDR writer (templates, DiagnosticArray; offsets relative to the header)."""
 
     def __init__(self):
         self.buf = bytearray(CDR_HEADER)
@@ -392,9 +392,9 @@ class DiagnosticArrayCodec:
 
     Building a ``DiagnosticArray`` of rclpy message objects (a ``KeyValue`` per value, about
     40 per node) and converting it on publish took a bench node about 1-2.5 ms of its 1 kHz
-    loop, once a second; these bytes take a tenth of that. ``pack`` gives exactly what
-    ``rclpy.serialization.serialize_message`` gives for the same message
-    (``test/test_codec.py``).
+    loop, once a second; these bytes take a tenth of that. ``pack`` gives what
+    ``rclpy.serialization.serialize_message`` gives for the same message, but for the padding
+    bytes, which Fast CDR leaves uninitialised and these are zero (``test/test_codec.py``).
     """
 
     @staticmethod
@@ -407,32 +407,18 @@ class DiagnosticArrayCodec:
         ``statuses``: ``(level, name, message, hardware_id, values)`` per DiagnosticStatus,
         ``values`` the ``(key, value)`` pairs of its KeyValues.
         """
-        buf = bytearray(CDR_HEADER)
-        buf += _STAMP.pack(sec, nsec)
-        pack_u32 = _U32.pack
-
-        def string(s: str) -> None:
-            pad = (_HDR - len(buf)) % 4
-            if pad:
-                buf.extend(b'\x00' * pad)
-            raw = s.encode('utf-8')
-            buf.extend(pack_u32(len(raw) + 1))
-            buf.extend(raw)
-            buf.append(0)
-        string(frame_id)
+        w = _Writer()
+        w.stamp(sec, nsec)
+        w.string(frame_id)
         statuses = list(statuses)
-        pad = (_HDR - len(buf)) % 4
-        buf.extend(b'\x00' * pad)
-        buf.extend(pack_u32(len(statuses)))
+        w.u32(len(statuses))
         for level, name, message, hardware_id, values in statuses:
-            buf.append(level & 0xFF)
-            string(name)
-            string(message)
-            string(hardware_id)
-            pad = (_HDR - len(buf)) % 4
-            buf.extend(b'\x00' * pad)
-            buf.extend(pack_u32(len(values)))
+            w.buf.append(level & 0xFF)
+            w.string(name)
+            w.string(message)
+            w.string(hardware_id)
+            w.u32(len(values))
             for key, value in values:
-                string(key)
-                string(value)
-        return bytes(buf)
+                w.string(key)
+                w.string(value)
+        return bytes(w.buf)
