@@ -212,8 +212,8 @@ class CevaNode(Node):
         self._diag_timer = self.create_timer(period, self.publish_diagnostics,
                                              clock=self._steady, autostart=not phase)
         if phase:
-            def begin():
-                self.destroy_timer(self._diag_begin)
+            def begin():  # (once: cancelled, not destroyed inside its own callback)
+                self._diag_begin.cancel()
                 self._diag_timer.reset()
             self._diag_begin = self.create_timer(phase % period, begin, clock=self._steady)
         group.add(self)
