@@ -48,3 +48,22 @@ def inputs_of(block: str) -> Tuple[str, ...]:
 def outputs_of(block: str) -> Tuple[str, ...]:
     """Wire keys a block produces."""
     return tuple(w.key for w in WIRES.values() if w.producer == block)
+
+
+#: The two blocks of an engine's bench in the node graph (:mod:`ceva_ros.core.engine_sides`):
+#: every valve's hardware (plant emulator, laser, detectors) and every valve's MicroAutoBox
+#: side (identifier, timing controller, the engine's timing generator).
+ENGINE_BLOCKS = ('engine_hardware', 'engine_controller')
+
+#: The engine's 1 kHz wires: one message per sample carrying every valve (topic-map keys).
+ENGINE_WIRES: Dict[str, Wire] = {w.key: w for w in (
+    Wire('engine_servo_command', 'engine_controller', ('engine_hardware',)),
+    Wire('engine_laser_lift', 'engine_hardware', ('engine_controller',)),
+    Wire('engine_open_detector_state', 'engine_hardware', ('engine_controller',)),
+    Wire('engine_close_detector_state', 'engine_hardware', ('engine_controller',)),
+)}
+
+
+def wire(key: str):
+    """Return the wire of topic-map key ``key`` (a valve's or the engine's; None: no wire)."""
+    return WIRES.get(key) or ENGINE_WIRES.get(key)

@@ -29,7 +29,7 @@ from typing import Any, Dict, List, Optional
 from ceva_ros.core.faults import (
     FAULT_TYPES, faults_from_parameters, FaultSet, load_faults, make_fault, parameter_specs)
 from ceva_ros.core.paramspec import ParamSpec
-from ceva_ros.core.topology import WIRES
+from ceva_ros.core.topology import BLOCKS, WIRES
 from ceva_ros.ros import topics
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -95,7 +95,7 @@ class NodeFaults:
     def rebuild(self, start_s: float) -> None:
         """Take the run-time fault parameters again (an enabled fault starts at ``start_s``)."""
         node = self.node
-        block = node.block
+        block = node.block if node.block in BLOCKS else None  # (an engine node: no faults)
         values = {n: v for n, v in node.params.items() if n.startswith(PREFIX)}
         faults = []
         if block is not None:

@@ -16,7 +16,7 @@ stands for (a user's own node in another process) is reached through DDS.
 
 from typing import Iterable, List, Optional
 
-from ceva_ros.core.topology import outputs_of, WIRES
+from ceva_ros.core.topology import outputs_of, wire, WIRES
 
 #: The parameters of the process group (every member must agree).
 GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',
@@ -54,8 +54,8 @@ class ProcessGroup:
     # -- building -------------------------------------------------------------------------------
     def produces(self, key: str) -> bool:
         """Return True when a member produces wire ``key`` (an in-process input)."""
-        wire = WIRES.get(key)
-        return wire is not None and wire.producer in self.members
+        w = wire(key)
+        return w is not None and w.producer in self.members
 
     def add(self, node) -> None:
         """Register a member node (its constructor does)."""

@@ -172,6 +172,58 @@ def ecu_bus_value(preview_on: bool, preview_samples: int, cycle_index: int,
     return _new(EcuDesired, (bool(preview_on), *map(int, ints), float(rpm)))
 
 
+
+def parse_engine_command(msg) -> tuple:
+    """``engine/servo/command``: every valve's command (V, 0..12), in joint order."""
+    values = msg[4] if isinstance(msg, tuple) else tuple(msg.effort)
+    for v in values:
+        finite(v, 'servo command', 0.0, COMMAND_MAX_V)
+    return tuple(values)
+
+
+def parse_engine_lift(msg) -> tuple:
+    """``engine/laser/lift``: every valve's measured lift (m; NaN: a lost laser sample)."""
+    values = msg[2] if isinstance(msg, tuple) else tuple(msg.position)
+    low, high = LIFT_RANGE_M
+    for v in values:
+        if not (low <= v <= high or math.isnan(v)):
+            raise InputRefused('lift out of range' if math.isfinite(v) else 'non-finite lift')
+    return tuple(values)
+
+
+def parse_engine_detectors(msg) -> tuple:
+    """``engine/<kind>_detector/state``: every valve's :class:`DetectorOutput`, in order."""
+    if isinstance(msg, tuple):
+        pos, vel, eff = msg[2], msg[3], msg[4]
+    else:
+        pos, vel, eff = tuple(msg.position), tuple(msg.velocity), tuple(msg.effort)
+    n = len(pos) // 2
+    out = []
+    for i in range(n):
+        contact, elapsed = pos[i], vel[i]
+        count = _count(eff[i], 'count')
+        missed = _count(pos[n + i], 'missed')
+        finite(elapsed, 'elapsed_s', 0.0, 10.0)
+        if contact not in (0.0, 1.0):
+            raise InputRefused('flag not 0/1')
+        out.append(_new(DetectorOutput, (contact == 1.0, False,
+                                         elapsed if count > 0 else math.nan, count, missed)))
+    return tuple(out)
+
+
+def engine_detector_arrays(outs) -> tuple:
+    """Return ``(position, velocity, effort)`` of an engine detector message for ``outs``."""
+    n = len(outs)
+    pos = [0.0] * (2 * n)
+    vel = [0.0] * (2 * n)
+    eff = [0.0] * (2 * n)
+    for i, d in enumerate(outs):
+        pos[i] = 1.0 if d.contact else 0.0
+        vel[i] = d.elapsed_s if d.count > 0 else 0.0
+        eff[i] = float(d.count)
+        pos[n + i] = float(d.missed)
+    return pos, vel, eff
+
 #: The decoder of each signal whose value a publisher can hand to in-process inputs directly
 #: (:mod:`ceva_ros.ros.bus`): ``parse(encode(x)) == x`` for the value ``x`` it publishes.
 CANONICAL = {
@@ -182,4 +234,8 @@ CANONICAL = {
     'open_detector_state': parse_detector_state,
     'close_detector_state': parse_detector_state,
     'ecu_desired': parse_ecu_desired,
+    'engine_servo_command': parse_engine_command,
+    'engine_laser_lift': parse_engine_lift,
+    'engine_open_detector_state': parse_engine_detectors,
+    'engine_close_detector_state': parse_engine_detectors,
 }

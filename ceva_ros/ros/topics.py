@@ -347,6 +347,67 @@ SIGNAL_FIELDS: Dict[str, Tuple[str, ...]] = {
     t.key: t.layout.fields for t in _TOPICS if t.layout is not None}
 
 
+#: The engine's signals (:mod:`ceva_ros.core.engine_sides`): key -> (topic name, the valve
+#: wire it carries, publisher, what it holds). One ``JointState`` per sample with one joint per
+#: valve, named as the valve (``cyl2_intake1``), as a robot publishes all its joints.
+ENGINE_SIGNALS = {
+    'engine_servo_command': ('engine/servo/command', 'servo_command', 'engine_controller',
+                             "every valve's servo command delta(t) of eq (14): effort, V"),
+    'engine_laser_lift': ('engine/laser/lift', 'laser_lift', 'engine_hardware',
+                          "every valve's measured lift x_m (laser, Table 1): position, m "
+                          '(NaN: a lost laser sample)'),
+    'engine_open_detector_state': (
+        'engine/open_detector/state', 'open_detector_state', 'engine_hardware',
+        "every valve's opening time detector (eq 15): position contact (0/1), velocity "
+        'Delta t_measured (s, 0 before the first), effort measurements so far; joint '
+        '<valve>/missed: position edges missed so far'),
+    'engine_close_detector_state': (
+        'engine/close_detector/state', 'close_detector_state', 'engine_hardware',
+        "every valve's closing time detector (eq 15), as engine/open_detector/state"),
+}
+
+
+def engine_layout(key: str, valves) -> Layout:
+    """Return the layout of engine signal ``key`` for the valves ``valves`` (their names)."""
+    valves = tuple(valves)
+    if key == 'engine_servo_command':
+        return Layout((_E,), tuple((f'{v}.command_v', v, _E, 'V', f'servo command of {v}')
+                                   for v in valves))
+    if key == 'engine_laser_lift':
+        return Layout((_P,), tuple((f'{v}.lift', v, _P, 'm', f'measured lift of {v}')
+                                   for v in valves))
+    if key in ('engine_open_detector_state', 'engine_close_detector_state'):
+        chans = []
+        for v in valves:
+            chans += [(f'{v}.contact', v, _P, '1', 'contact (0/1, debounced)'),
+                      (f'{v}.elapsed_s', v, _V, 's', 'last Delta t_measured of eq (15)'),
+                      (f'{v}.count', v, _E, '1', 'measurements so far')]
+        chans += [(f'{v}.missed', f'{v}/missed', _P, '1', 'edges missed so far')
+                  for v in valves]
+        return Layout((_P, _V, _E), tuple(chans))
+    raise KeyError(f'unknown engine signal {key!r}; known: {", ".join(ENGINE_SIGNALS)}')
+
+
+def engine_topics(valves) -> Dict[str, Topic]:
+    """
+    Return (and enter into the topic map) the engine's signals for the valves ``valves``.
+
+    Their joint names depend on the engine (``ceva_ros.core.engine.engine_valves``), so they
+    join :data:`TOPICS` when an engine node is built; every process of one engine builds the
+    same ones.
+    """
+    from ceva_ros.core.topology import ENGINE_WIRES
+    out = {}
+    for key, (name, _valve_wire, publisher, content) in ENGINE_SIGNALS.items():
+        layout = engine_layout(key, valves)
+        t = Topic(key, name, JointState, '1 kHz', 'signal', publisher,
+                  ENGINE_WIRES[key].consumers, content, 'the engine\'s valves side by side',
+                  layout)
+        TOPICS[key] = out[key] = t
+        SIGNAL_FIELDS[key] = layout.fields
+    return out
+
+
 def topic(key: str) -> Topic:
     """Return the topic with this key (``KeyError`` naming it otherwise)."""
     try:

@@ -26,7 +26,7 @@ anything outside the group subscribes, through DDS as an ordinary ``sensor_msgs/
 from collections import deque
 from typing import Any, Callable, Dict, Optional
 
-from ceva_ros.core.topology import WIRES
+from ceva_ros.core.topology import wire as topology_wire
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import InputRefused, JointCodec, read_stamp
 from ceva_ros.ros.diagnostics import Histogram, InputSnapshot
@@ -443,7 +443,7 @@ class JointOutput:
         # wire to a block outside the group is always published: its transient_local history
         # is what a consumer that matches late (discovery) starts from.
         self._matched = self.publisher.handle.get_subscription_count
-        wire = WIRES.get(key)
+        wire = topology_wire(key)
         self._always = bool(node.lockstep and wire is not None and any(
             c not in node.group.members for c in wire.consumers))
         if self._always:
