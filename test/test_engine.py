@@ -219,7 +219,9 @@ def test_a_pulse_draws_the_swept_volume_and_energy_is_supply_times_volume():
 @pytest.mark.parametrize('argv, says', [
     (['--engine', '0x4', '--mode', 'offline'], '0 cylinders'),
     (['--engine', 'abc', '--mode', 'offline'], 'not understood'),
-    (['--engine', '4x4'], 'offline only'),
+    (['--engine', '4x4', '--groups', 'each'], 'one (both sides in one process) or bench'),
+    (['--engine', '2x2', '--faults', 'f.yaml', '--fault-valve', 'cyl1_intake1'],
+     'not with --engine on the node graph'),
     (['--deactivate', '2@0.1'], 'needs --engine'),
     (['--workers', '2'], 'needs --engine'),
     (['--engine', '2x2', '--mode', 'offline', '--workers', '0'], 'out of range'),

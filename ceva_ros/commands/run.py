@@ -70,10 +70,11 @@ def add_parser(sub):
     p.add_argument('--live-every', type=int, default=1, metavar='N',
                    help='with --live: every N-th sample of the lift signals (default 1: every '
                         'sample; K, b_hat and events always in full)')
-    e = p.add_argument_group('engine', 'a whole camless engine (docs/engine.md; offline)')
+    e = p.add_argument_group('engine', 'a whole camless engine (docs/engine.md)')
     e.add_argument('--engine', metavar='CxV',
                    help='run an engine of C cylinders x V valves (4x4, 6x4, 1x1: the one-valve '
-                        'bench) instead of one valve; needs --mode offline')
+                        'bench) instead of one valve: offline, or on the node graph (--groups '
+                        'one or bench) in lockstep or real time')
     e.add_argument('--engine-config', metavar='FILE.yaml',
                    help='firing order, timing per valve type, spread and rail gradient '
                         '(default: the values of config/engine.yaml)')
@@ -185,8 +186,8 @@ def _offline(args, sc, settle, params) -> int:
     return 0
 
 
-def _engine(args, sc, settle) -> int:
-    """``--engine CxV`` (offline): every valve of the engine; the report has ``valves``."""
+def _engine(args, sc, settle, domain=None) -> int:
+    """``--engine CxV``: every valve of the engine (offline or on the graph); ``valves``."""
     import time
     from ceva_ros.core.engine import EngineConfig, EngineError, EngineLayout
     from ceva_ros.core.engine_bench import EngineBench, parse_change
@@ -209,6 +210,8 @@ def _engine(args, sc, settle) -> int:
         print(f'ceva-bench run: {exc}', file=sys.stderr)
         return 2
     n = len(bench.valves)
+    if args.mode != 'offline':
+        return _engine_graph(args, sc, settle, domain, bench)
     from ceva_ros.experiments.parallel import default_workers
     workers = min(n, args.workers if args.workers is not None else default_workers())
     print(f'ceva-bench run: engine {layout.spec} offline (no ROS), {n} valves, '
@@ -233,6 +236,53 @@ def _engine(args, sc, settle) -> int:
         samples=samples, wall_s=wall, samples_per_s=samples / wall if wall > 0 else math.nan,
         valve_samples_per_s=samples * n / wall if wall > 0 else math.nan, workers=workers)
     print_engine_report(report)
+    if args.report:
+        _write_report(report, args.report)
+    return 0
+
+
+def _engine_graph(args, sc, settle, domain, bench) -> int:
+    """``--engine CxV --mode lockstep|realtime``: the engine nodes, ``--groups one|bench``."""
+    from ceva_ros.harness.engine import run_engine_graph
+    changes = '; '.join(f'{kind} {text}' for kind, texts in (
+        ('deactivate', args.deactivate), ('activate', args.activate),
+        ('timing', args.timing)) for text in texts)
+    ramp = sc.ramp_to_c is not None
+    values = {'engine': bench.layout.spec,
+              'engine_config': os.path.abspath(args.engine_config) if args.engine_config
+              else '',
+              'oil_temp_c': sc.oil_temp_c, 'oil_ramp_to_c': sc.ramp_to_c if ramp else 0.0,
+              'oil_ramp_s': sc.ramp_s if ramp else 0.0, 'rpm': sc.rpm, 'cycles': sc.cycles,
+              'controller': sc.controller, 'changes': changes}
+    if domain is None:
+        domain = 1 + os.getpid() % 100
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    procs = ' | '.join(p for p in (('engine_hardware,engine_controller',) if args.groups == 'one'
+                                   else ('engine_hardware', 'engine_controller')))
+    print(f'ceva-bench run: engine {bench.layout.spec} on the node graph, {args.mode}, '
+          f'{len(bench.valves)} valves, processes: {procs}, ROS_DOMAIN_ID={domain}, discovery '
+          f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}', file=sys.stderr)
+
+    def progress(done, total):
+        print(f'  {done}/{total} samples', file=sys.stderr)
+    try:
+        report = run_engine_graph(values, args.mode, args.groups, domain_id=domain,
+                                  settle=settle, progress=progress,
+                                  log=lambda t: print(t, file=sys.stderr))
+    except (RuntimeError, ValueError) as exc:
+        print(f'ceva-bench run: {exc}', file=sys.stderr)
+        return 1
+    print_engine_report(report)
+    g = report['graph']
+    print(f"graph: {g['mode']}, {g['groups']}, {g['samples']} samples in {g['wall_s']:.1f} s "
+          f"({g['samples_per_s']:.0f} samples/s), {g['skipped_samples']} skipped, "
+          f"{g['late_samples']} cross-process samples late", file=sys.stderr)
+    if args.mode == 'realtime' and (g['skipped_samples'] or g['late_samples']):
+        print(f"note: {g['skipped_samples']} sample(s) skipped and {g['late_samples']} "
+              'cross-process sample(s) late (graph.sides): the graph did not hold 1 kHz on '
+              'this machine, so the per-cycle results may differ from lockstep'
+              + ('; --groups one runs both sides on one sample clock' if args.groups != 'one'
+                 else ''), file=sys.stderr)
     if args.report:
         _write_report(report, args.report)
     return 0
@@ -330,8 +380,17 @@ def run(args) -> int:
             raise checks.UsageError(f'{engine_only[0]}: needs --engine CxV')
         if args.engine is not None:
             if args.mode != 'offline':
-                raise checks.UsageError('--engine: runs offline only so far (add --mode '
-                                        'offline); the node graph carries one valve')
+                if args.groups not in ('one', 'bench'):
+                    raise checks.UsageError(f'--groups {args.groups}: with --engine, one (both '
+                                            'sides in one process) or bench (two)')
+                for opt, given in (('--faults', args.faults), ('--record', args.record),
+                                   ('--external', args.external),
+                                   ('--live', args.live is not None),
+                                   ('--workers', args.workers is not None)):
+                    if given:
+                        raise checks.UsageError(f'{opt}: not with --engine on the node graph '
+                                                '(docs/engine.md; --mode offline for --faults '
+                                                'and --workers)')
             for opt, given in (('--node', args.node), ('-p', args.param),
                                ('--params-file', args.params_file)):
                 if given:
@@ -374,7 +433,7 @@ def run(args) -> int:
     except ValueError as exc:
         return checks.refuse('ceva-bench run', checks.UsageError(str(exc)))
     if args.engine is not None:
-        return _engine(args, sc, settle)
+        return _engine(args, sc, settle, domain)
     if args.mode == 'offline':
         try:
             return _offline(args, sc, settle, params)

@@ -123,6 +123,9 @@ def build_engine(values: Dict[str, Any], sample_time_s: float = 1e-3):
 class EngineSideNode(CevaNode):
     """One side of an engine's bench, every valve (see the module docstring)."""
 
+    side = None
+    _written = False
+
     def __init__(self, side: str = 'engine_hardware', node_name: str = '', **kwargs):
         if side not in SIDES:
             raise ValueError(f'side={side!r} not allowed: one of {", ".join(SIDES)}')
@@ -189,7 +192,7 @@ class EngineSideNode(CevaNode):
 
     def write_records(self) -> None:
         """Write the per-valve records to ``record_dir`` (once; atomically)."""
-        where = self.params['record_dir']
+        where = self.params['record_dir'] if self.side is not None else ''
         if self._written or not where:
             return
         self._written = True
@@ -215,7 +218,7 @@ class EngineSideNode(CevaNode):
         return super().destroy_node()
 
     def extra_diagnostics(self):
-        """The engine and its valves."""
+        """Name the engine and count its valves."""
         return [('engine', self.params['engine']), ('valves', str(len(self.valves)))]
 
 

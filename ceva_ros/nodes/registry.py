@@ -79,6 +79,9 @@ EXECUTABLES: Dict[str, str] = {
     'valve': 'ceva_ros.nodes.group:main_valve',
     'hardware': 'ceva_ros.nodes.group:main_hardware',
     'microautobox': 'ceva_ros.nodes.group:main_microautobox',
+    'engine': 'ceva_ros.nodes.engine:main',
+    'engine_hardware': 'ceva_ros.nodes.engine:main_hardware',
+    'engine_controller': 'ceva_ros.nodes.engine:main_controller',
     'bag_recorder': 'ceva_ros.recording.process:main',
     'health_monitor': 'ceva_ros.nodes.health_monitor:main',
 }

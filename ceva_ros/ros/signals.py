@@ -172,7 +172,6 @@ def ecu_bus_value(preview_on: bool, preview_samples: int, cycle_index: int,
     return _new(EcuDesired, (bool(preview_on), *map(int, ints), float(rpm)))
 
 
-
 def parse_engine_command(msg) -> tuple:
     """``engine/servo/command``: every valve's command (V, 0..12), in joint order."""
     values = msg[4] if isinstance(msg, tuple) else tuple(msg.effort)
@@ -223,6 +222,7 @@ def engine_detector_arrays(outs) -> tuple:
         eff[i] = float(d.count)
         pos[n + i] = float(d.missed)
     return pos, vel, eff
+
 
 #: The decoder of each signal whose value a publisher can hand to in-process inputs directly
 #: (:mod:`ceva_ros.ros.bus`): ``parse(encode(x)) == x`` for the value ``x`` it publishes.

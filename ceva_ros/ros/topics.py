@@ -401,7 +401,7 @@ def engine_topics(valves) -> Dict[str, Topic]:
     for key, (name, _valve_wire, publisher, content) in ENGINE_SIGNALS.items():
         layout = engine_layout(key, valves)
         t = Topic(key, name, JointState, '1 kHz', 'signal', publisher,
-                  ENGINE_WIRES[key].consumers, content, 'the engine\'s valves side by side',
+                  ENGINE_WIRES[key].consumers, content, "the engine's valves side by side",
                   layout)
         TOPICS[key] = out[key] = t
         SIGNAL_FIELDS[key] = layout.fields

@@ -1,0 +1,211 @@
+"""
+The engine on the node graph: its two sides, one message per signal for every valve.
+
+References: the offline engine (:class:`ceva_ros.core.engine_bench.EngineBench`), whose report
+a lockstep run must give exactly, valve by valve and change by change (in one process and
+on two); the wire encodings read back through the codec; and the servo valve's safe state: a
+hardware side whose commands stop must seat every valve.
+"""
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+from ceva_ros.core.engine_bench import EngineBench, parse_change
+from ceva_ros.core.engine_sides import EngineSide, merge_rows
+from ceva_ros.core.scenario import Scenario
+from ceva_ros.core.sensors import DetectorOutput
+from ceva_ros.nodes.engine import build_engine, build_engine_group
+from ceva_ros.ros import topics
+from ceva_ros.ros.codec import InputRefused, JointCodec
+from ceva_ros.ros.signals import (engine_detector_arrays, parse_engine_command,
+                                  parse_engine_detectors, parse_engine_lift)
+from ceva_ros.ros.timesource import spin_until
+import pytest
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+
+CHANGES = 'deactivate 2@0.15; timing intake=340:600@0.1'
+VALUES = {'engine': '2x2', 'engine_config': '', 'oil_temp_c': 20.0, 'oil_ramp_to_c': 0.0,
+          'oil_ramp_s': 0.0, 'rpm': 1000.0, 'cycles': 4, 'controller': 'improved',
+          'changes': CHANGES}
+
+
+def _json(report):
+    return json.dumps({k: report[k] for k in ('valves', 'engine')}, sort_keys=True, default=str)
+
+
+def _offline():
+    return build_engine(VALUES).run().report(1)
+
+
+def test_the_two_sides_wired_by_valve_give_the_offline_engine():
+    sc = Scenario(oil_temp_c=20.0, rpm=1000.0, cycles=4, controller='improved')
+    changes = [parse_change('deactivate', '2@0.15'), parse_change('timing', 'intake=340:600@0.1')]
+    hw = EngineSide(EngineBench(sc, '2x2', changes=changes), 'engine_hardware')
+    ctl = EngineSide(EngineBench(sc, '2x2', changes=changes), 'engine_controller')
+    assert hw.takes == ctl.gives == ('servo_command',)
+    assert ctl.takes == hw.gives == ('laser_lift', 'open_detector_state', 'close_detector_state')
+    to_hw, to_ctl = {'servo_command': None}, dict.fromkeys(ctl.takes)
+    for k in range(ctl.engine.total_samples()):
+        from_hw, from_ctl = hw.step(k, to_hw), ctl.step(k, to_ctl)
+        to_hw, to_ctl = from_ctl, from_hw
+        assert len(from_hw['laser_lift']) == 4
+    joined = EngineBench(sc, '2x2', changes=changes)
+    assert merge_rows(joined, hw.rows, ctl.rows) == {'engine_hardware': 0,
+                                                     'engine_controller': 0}
+    joined.applied = ctl.engine.applied
+    offline = EngineBench(sc, '2x2', changes=changes).run()
+    assert _json(joined.report(1)) == _json(offline.report(1))
+    assert len(offline.report(1)['valves']['cyl2_intake1']['cycles']) < 4  # (deactivated)
+
+
+def test_merged_rows_hold_a_skipped_sample_and_count_it():
+    sc = Scenario(oil_temp_c=20.0, rpm=3000.0, cycles=1, controller='improved')
+    hw = EngineSide(EngineBench(sc, '1x1'), 'engine_hardware')
+    ctl = EngineSide(EngineBench(sc, '1x1'), 'engine_controller')
+    to_hw, to_ctl = {'servo_command': None}, dict.fromkeys(ctl.takes)
+    for k in range(20):
+        from_hw = hw.step(k, to_hw)
+        if k != 7:  # (the controller skips sample 7, as a late real-time tick does)
+            to_hw = ctl.step(k, to_ctl)
+        to_ctl = from_hw
+    joined = EngineBench(sc, '1x1')
+    assert merge_rows(joined, hw.rows, ctl.rows) == {'engine_hardware': 0,
+                                                     'engine_controller': 1}
+    rows = joined.benches['cyl1_intake1']._rows
+    assert [r[0] for r in rows] == list(range(20))
+    assert rows[7][4:] == rows[6][4:] and rows[7][1:4] == tuple(hw.rows[0][7][1:])
+
+
+def test_engine_wires_read_back_through_the_codec():
+    names = ['cyl1_intake1', 'cyl1_exhaust1']
+    made = topics.engine_topics(names)
+    det = made['engine_open_detector_state']
+    assert det.channels == ('cyl1_intake1', 'cyl1_exhaust1', 'cyl1_intake1/missed',
+                            'cyl1_exhaust1/missed')
+    outs = (DetectorOutput(True, True, 6.5e-3, 3, 1), DetectorOutput(False, False, math.nan, 0, 0))
+    codec = JointCodec(det.channels, det.layout.fields)
+    pos, vel, eff = engine_detector_arrays(outs)
+    back = parse_engine_detectors(codec.unpack(codec.pack(5, 0, tuple(pos), tuple(vel),
+                                                          tuple(eff))))
+    assert back[0] == DetectorOutput(True, False, 6.5e-3, 3, 1)  # (the event flag stays home)
+    assert back[1].count == 0 and math.isnan(back[1].elapsed_s)
+    cmd = made['engine_servo_command']
+    assert cmd.layout.fields == ('effort',) and cmd.channels == tuple(names)
+    codec = JointCodec(cmd.channels, cmd.layout.fields)
+    assert parse_engine_command(codec.unpack(codec.pack(0, 0, (), (), (12.0, 0.0)))) == (12.0, 0.0)
+    with pytest.raises(InputRefused, match='servo command out of range'):
+        parse_engine_command(codec.unpack(codec.pack(0, 0, (), (), (12.5, 0.0))))
+    assert math.isnan(parse_engine_lift((0, 0, (1e-3, math.nan), (), ()))[1])
+    with pytest.raises(InputRefused, match='lift out of range'):
+        parse_engine_lift((0, 0, (1e-3, 0.2), (), ()))
+
+
+def _overrides(values):
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def test_both_sides_in_one_lockstep_group_give_the_offline_engine(context, tmp_path):
+    values = dict(VALUES, lockstep=True, record_dir=str(tmp_path))
+    values['samples'] = n = build_engine(VALUES).total_samples()
+    ex = EventsExecutor(context=context)
+    group = build_engine_group(context, parameter_overrides=_overrides(values))
+    try:
+        group.start()
+        for node in group.nodes:
+            ex.add_node(node)
+        group.set_start(0.0)
+        assert spin_until(ex, lambda: group.clock.done, 60.0)
+        hw, ctl = group.nodes
+        for node in group.nodes:
+            assert node.ticks == n and node.refused_total() == 0 and not node.faults.active
+        assert all(inp.local for inp in ctl.inputs.values())  # (in-process: the group's bus)
+        joined = build_engine(VALUES)
+        merge_rows(joined, hw.side.rows, ctl.side.rows)
+        joined.applied = ctl.engine.applied
+        assert _json(joined.report(1)) == _json(_offline())
+        assert (tmp_path / 'engine_hardware.rows.pickle').exists()
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for node in group.nodes:
+            node.destroy_node()
+
+
+def _run(tmp_path, *argv):
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    out = tmp_path / 'report.json'
+    p = subprocess.run([sys.executable, '-m', 'ceva_ros.cli', 'run', '--engine', '2x2',
+                        '--cycles', '4', '--controller', 'improved', '--oil-temp', '20',
+                        '--deactivate', '2@0.15', '--timing', 'intake=340:600@0.1',
+                        '--report', str(out), *argv],
+                       env=env, capture_output=True, text=True, timeout=180)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(out.read_text()), p.stderr
+
+
+def test_the_engine_on_two_processes_in_lockstep_gives_the_offline_engine(tmp_path):
+    report, err = _run(tmp_path, '--mode', 'lockstep', '--groups', 'bench')
+    assert _json(report) == _json(_offline())
+    g = report['graph']
+    assert g['processes'] == ['engine_hardware', 'engine_controller']
+    assert g['skipped_samples'] == 0 and g['late_samples'] == 0
+    assert 'graph: lockstep, bench' in err
+
+
+def test_the_engine_in_real_time_holds_the_offline_cycles_within_half_a_ms(tmp_path):
+    report, err = _run(tmp_path, '--mode', 'realtime', '--groups', 'one')
+    offline = _offline()
+    assert report['graph']['mode'] == 'realtime'
+    for name, valve in offline['valves'].items():
+        got = report['valves'][name]['cycles']
+        assert len(got) == len(valve['cycles']), name
+        for a, b in zip(got[1:], valve['cycles'][1:]):
+            assert abs(a['opening_error_ms'] - b['opening_error_ms']) < 0.5, name
+
+
+def test_a_hardware_side_whose_commands_stop_seats_every_valve(context):
+    """Real time: 12 V from a plain publisher opens both valves; when it stops, both seat."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+    values = dict(VALUES, engine='1x2', cycles=200, changes='')
+    ex = EventsExecutor(context=context)
+    group = build_engine_group(context, ('engine_hardware',),
+                               parameter_overrides=_overrides(values))
+    hw = group.nodes[0]
+    sender = rclpy.create_node('commander', context=context)
+    t = topics.topic('engine_servo_command')
+    pub = sender.create_publisher(JointState, t.name, topics.SIGNAL_PUB_QOS)
+    sending = [True]
+
+    def send():
+        if sending[0]:
+            msg = JointState(name=list(t.channels), effort=[12.0] * len(t.channels))
+            ns = time.time_ns() // 1_000_000 * 1_000_000
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            pub.publish(msg)
+    sender.create_timer(1e-3, send)
+
+    def last():
+        return [rows[-1][1] for rows in hw.side.rows] if hw.side.rows[0] else []
+    try:
+        group.start()
+        ex.add_node(hw)
+        ex.add_node(sender)
+        clock = group.clock
+        group.set_start(0.0)
+        assert clock.spin(ex, lambda: last() and min(o.lift_m for o in last()) > 6e-3,
+                          timeout_s=20.0), 'the valves did not open on 12 V'
+        assert 'engine_servo_command_lost' not in hw.faults.active
+        sending[0] = False
+        assert clock.spin(ex, lambda: 'engine_servo_command_lost' in hw.faults.active and
+                          all(o.seated for o in last()), timeout_s=10.0), \
+            'a valve stayed open after its commands stopped'
+        assert all(o.lift_m < 1e-4 for o in last())
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        hw.destroy_node()
+        sender.destroy_node()
