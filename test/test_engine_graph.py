@@ -147,13 +147,58 @@ def _run(tmp_path, *argv):
     return json.loads(out.read_text()), p.stderr
 
 
-def test_the_engine_on_two_processes_in_lockstep_gives_the_offline_engine(tmp_path):
-    report, err = _run(tmp_path, '--mode', 'lockstep', '--groups', 'bench')
-    assert _json(report) == _json(_offline())
+def test_the_engine_on_two_processes_in_lockstep_gives_the_offline_engine(tmp_path, capsys):
+    """And its bag: one message per signal and sample, every valve; one valve selected."""
+    from ceva_ros import cli
+    bag = tmp_path / 'bag'
+    report, err = _run(tmp_path, '--mode', 'lockstep', '--groups', 'bench', '--record', str(bag))
+    offline = _offline()
+    assert _json(report) == _json(offline)
     g = report['graph']
     assert g['processes'] == ['engine_hardware', 'engine_controller']
     assert g['skipped_samples'] == 0 and g['late_samples'] == 0
     assert 'graph: lockstep, bench' in err
+    n = g['samples']
+    assert report['bag']['by_topic'] == {f'/engine/{t}': n for t in (
+        'servo/command', 'laser/lift', 'open_detector/state', 'close_detector/state')}
+    # one valve of it: its command rises where the offline engine's pulses were issued
+    assert cli.main(['export', str(bag), '--csv', str(tmp_path / 'csv'), '--valve',
+                     'cyl2_intake1', '--quiet']) == 0
+    import csv
+    with open(tmp_path / 'csv' / 'engine__servo__command.csv') as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == n and {r['name[0]'] for r in rows} == {'cyl2_intake1'}
+    on = [float(r['effort[0]']) > 6.0 for r in rows]
+    rises = [i for i in range(1, n) if on[i] and not on[i - 1]]
+    issued = [round(c['command_open_s'] * 1000)
+              for c in offline['valves']['cyl2_intake1']['cycles']]
+    assert rises[:len(issued)] == issued and issued
+    assert int(rows[5]['header.stamp.nanosec']) == 5_000_000  # (lockstep: the sample time)
+    assert cli.main(['plot', str(bag), '--out', str(tmp_path / 'v.png'), '--valve',
+                     'cyl2_intake1']) == 0
+    assert (tmp_path / 'v.png').stat().st_size > 10_000
+    capsys.readouterr()
+    assert cli.main(['plot', str(bag), '--out', str(tmp_path / 'w.png'), '--valve',
+                     'cyl9_intake1']) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no joint 'cyl9_intake1'" in err[0]
+    assert cli.main(['export', str(bag), '--csv', str(tmp_path / 'c2'), '--valve', 'nope',
+                     '--quiet']) == 1
+
+
+def test_one_valve_of_an_engine_signal_is_selected_by_name():
+    from ceva_ros.recording.msgconv import select_joints
+    msg = {'header': {}, 'name': ['cyl1_intake1', 'cyl2_intake1', 'cyl1_intake1/missed',
+                                  'cyl2_intake1/missed'],
+           'position': [1.0, 0.0, 3.0, 4.0], 'velocity': [0.5, 0.6, 0.0, 0.0], 'effort': []}
+    got = select_joints(msg, 'cyl2_intake1')
+    assert got['name'] == ['cyl2_intake1', 'cyl2_intake1/missed']
+    assert got['position'] == [0.0, 4.0] and got['velocity'] == [0.6, 0.0]
+    assert got['effort'] == []
+    with pytest.raises(KeyError, match='joints: cyl1_intake1, cyl2_intake1'):
+        select_joints(msg, 'cyl3_intake1')
+    with pytest.raises(KeyError, match='not a sensor_msgs/JointState'):
+        select_joints({'data': 1}, 'cyl1_intake1')
 
 
 def test_the_engine_in_real_time_holds_the_offline_cycles_within_half_a_ms(tmp_path):

@@ -17,13 +17,15 @@ def csv_name(topic):
     return topic.strip('/').replace('/', '__') + '.csv'
 
 
-def export_csv(bag_dir, out_dir, topics=None, progress=None):
+def export_csv(bag_dir, out_dir, topics=None, progress=None, valve=None):
     """
     Write one CSV per topic of ``bag_dir`` into ``out_dir``; return ``{topic: rows}``.
 
-    ``progress(done, total)`` is called about once a second.
+    ``progress(done, total)`` is called about once a second. ``valve``: an engine's bag, one
+    valve of it: only the signals with a joint of that name, reduced to its joints
+    (:func:`ceva_ros.recording.msgconv.select_joints`); BagError when no topic has it.
     """
-    from ceva_ros.recording.msgconv import csv_cell, flatten
+    from ceva_ros.recording.msgconv import csv_cell, flatten, select_joints
     from ceva_ros.recording.bagio import BagError
     from ceva_ros.recording.reading import decode, messages, open_any
     out_dir = Path(out_dir)
@@ -46,6 +48,12 @@ def export_csv(bag_dir, out_dir, topics=None, progress=None):
             except BagError as exc:
                 raise BagError(f'{bag_dir}: {conn.topic}: message {counts.get(conn.topic, 0)}: '
                                f'{exc}') from None
+            if valve is not None:
+                try:
+                    decoded = select_joints(decoded, valve)
+                except KeyError:
+                    done += 1
+                    continue  # (a topic without that valve: not exported)
             row = [('timestamp', stamp)] + flatten(decoded)
             topic = conn.topic
             if topic not in writers:
@@ -72,6 +80,9 @@ def export_csv(bag_dir, out_dir, topics=None, progress=None):
             f.close()
     for topic, extra in ragged.items():
         _rewrite_ragged(out_dir / csv_name(topic), headers[topic], extra)
+    if valve is not None and not counts:
+        raise BagError(f'--valve {valve}: no topic of {bag_dir} has a joint of that name '
+                       '(an engine bag names its valves cyl<i>_<intake|exhaust><j>)')
     return counts
 
 
@@ -110,7 +121,7 @@ def _run(args):
         return checks.refuse(prog, exc)
     try:
         counts = export_csv(args.bag, args.csv, topics=topics,
-                            progress=None if args.quiet else progress)
+                            progress=None if args.quiet else progress, valve=args.valve)
     except BagError as exc:
         print(f'{prog}: error: {one_line(exc)}', file=sys.stderr)
         return 1
@@ -130,4 +141,6 @@ def add_parser(sub):
     p.add_argument('--csv', required=True, metavar='DIR', help='directory for the CSV files')
     p.add_argument('--topic', action='append', help='export only this topic (repeatable)')
     p.add_argument('--quiet', action='store_true', help='no progress on stderr')
+    p.add_argument('--valve', metavar='VALVE',
+                   help="an engine's bag: only this valve's joints (e.g. cyl2_intake1)")
     p.set_defaults(func=_run)

@@ -22,6 +22,8 @@ TABLE1_CLOSE_S = 5e-3        # Table 1: desired valve closing time [s]
 
 SUFFIXES = {'state': 'valve/state', 'command': 'servo/command', 'status': 'controller/status',
             'b_hat': 'identifier/b_hat', 'desired': 'ecu/desired'}
+#: ``--valve``: the engine signals that stand for them (docs/engine.md), one joint per valve.
+ENGINE_SUFFIXES = {'state': 'engine/laser/lift', 'command': 'engine/servo/command'}
 #: Published on change only (a healthy run's bag may not hold it): read for the fault shading.
 FAULTS_SUFFIX = 'faults/active'
 
@@ -44,7 +46,21 @@ def _channel(d, name, field='position', default_index=0):
     return values[idx]
 
 
-def load_run(bag):
+def _one_valve(series, valve, topic):
+    """Return an engine signal's messages reduced to ``valve``'s joint, named ``valve``."""
+    from ceva_ros.recording.bagio import BagError
+    from ceva_ros.recording.msgconv import select_joints
+    out = []
+    for ns, d in series:
+        try:
+            d = select_joints(d, valve)
+        except KeyError as exc:
+            raise BagError(f'--valve {valve}: {topic}: {exc.args[0]}') from None
+        out.append((ns, dict(d, name=['valve'] * len(d['name']))))
+    return out
+
+
+def load_run(bag, valve=None):
     """
     Read the signals of one run from a bag into arrays and per-cycle lists.
 
@@ -52,15 +68,27 @@ def load_run(bag):
     edge times), ``falls`` (falling edges), ``cycles`` (list of (t_rel_ms, lift_mm, vel_m_s)),
     ``desired`` (list of (open_ms, close_ms) relative to each cycle), ``per_cycle`` (dict of
     name -> list over cycles) and ``missing`` (suffixes absent from the bag).
+
+    ``valve``: an engine's bag, one valve of it (``cyl2_intake1``): the lift is that valve's
+    measured lift (``engine/laser/lift``), the command its servo command
+    (``engine/servo/command``); the velocity and the per-cycle panels stay empty.
     """
     import numpy as np
+    from ceva_ros.recording.bagio import BagError
     from ceva_ros.recording.reading import find_topic, read_topics, topic_names
     names = topic_names(bag)
-    topics = {k: find_topic(names, s) for k, s in SUFFIXES.items()}
+    suffixes = SUFFIXES if valve is None else dict.fromkeys(SUFFIXES, '') | ENGINE_SUFFIXES
+    topics = {k: find_topic(names, s) if s else None for k, s in suffixes.items()}
+    if valve is not None and not all(topics[k] for k in ENGINE_SUFFIXES):
+        raise BagError(f"--valve {valve}: {bag} is not an engine's bag (no "
+                       f'{" or ".join(ENGINE_SUFFIXES.values())})')
     data = read_topics(bag, [t for t in topics.values() if t])
     get = {k: (data[t] if t else []) for k, t in topics.items()}
-    run = {'missing': [SUFFIXES[k] for k, t in topics.items() if not t or not data[t]],
-           'topics': topics}
+    if valve is not None:
+        for k in ENGINE_SUFFIXES:
+            get[k] = _one_valve(get[k], valve, topics[k])
+    run = {'missing': [suffixes[k] or SUFFIXES[k] for k, t in topics.items()
+                       if not t or not data[t]], 'topics': topics}
     faults_topic = find_topic(names, FAULTS_SUFFIX)
     run['fault_spans'] = _fault_spans(read_topics(bag, [faults_topic])[faults_topic]
                                       if faults_topic else [])
@@ -173,13 +201,17 @@ def _fault_spans(messages):
     return spans
 
 
-def plot_runs(bags, out, labels=None, max_cycles=60, title=None):
-    """Draw the Figure 13/14 view of one bag, or two overlaid (``--compare``); save to ``out``."""
+def plot_runs(bags, out, labels=None, max_cycles=60, title=None, valve=None):
+    """
+    Draw the Figure 13/14 view of one bag, or two overlaid (``--compare``); save to ``out``.
+
+    ``valve``: one valve of an engine's bags (:func:`load_run`).
+    """
     import matplotlib
     matplotlib.use('Agg')
     from matplotlib import pyplot as plt
     import numpy as np
-    runs = [load_run(b) for b in bags]
+    runs = [load_run(b, valve) for b in bags]
     labels = labels or [str(b).rstrip('/').split('/')[-1] for b in bags]
     fig = plt.figure(figsize=(10, 11), constrained_layout=True)
     grid = fig.add_gridspec(5, 1, height_ratios=[3, 3, 1.5, 1.2, 1.5])
@@ -291,7 +323,7 @@ def _run(args):
     try:
         checks.make_parent(args.out)
         runs = plot_runs(bags, args.out, labels=labels, max_cycles=args.max_cycles,
-                         title=title)
+                         title=title, valve=args.valve)
     except BagError as exc:
         print(f'{prog}: error: {one_line(exc)}', file=sys.stderr)
         return 1
@@ -315,4 +347,7 @@ def add_parser(sub):
     p.add_argument('--labels', help='comma-separated legend labels of the bags')
     p.add_argument('--title', help='title of the top panel')
     p.add_argument('--max-cycles', type=int, default=60, help='cycles drawn at most per bag')
+    p.add_argument('--valve', metavar='VALVE',
+                   help="an engine's bag: this valve's lift and command (e.g. cyl2_intake1; "
+                        'docs/engine.md)')
     p.set_defaults(func=_run)

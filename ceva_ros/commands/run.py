@@ -268,10 +268,14 @@ def _engine_graph(args, sc, settle, domain, bench) -> int:
     try:
         report = run_engine_graph(values, args.mode, args.groups, domain_id=domain,
                                   settle=settle, progress=progress,
-                                  log=lambda t: print(t, file=sys.stderr))
+                                  log=lambda t: print(t, file=sys.stderr), record=args.record)
     except (RuntimeError, ValueError) as exc:
         print(f'ceva-bench run: {exc}', file=sys.stderr)
         return 1
+    if args.record:
+        bag = report['bag']
+        print(f"recorded {args.record}: {bag['messages']} messages on {bag['topics']} topics",
+              file=sys.stderr)
     print_engine_report(report)
     g = report['graph']
     print(f"graph: {g['mode']}, {g['groups']}, {g['samples']} samples in {g['wall_s']:.1f} s "
@@ -383,7 +387,7 @@ def run(args) -> int:
                 if args.groups not in ('one', 'bench'):
                     raise checks.UsageError(f'--groups {args.groups}: with --engine, one (both '
                                             'sides in one process) or bench (two)')
-                for opt, given in (('--faults', args.faults), ('--record', args.record),
+                for opt, given in (('--faults', args.faults),
                                    ('--external', args.external),
                                    ('--live', args.live is not None),
                                    ('--workers', args.workers is not None)):

@@ -139,7 +139,8 @@ def run_echo(args, out=None):
         return checks.refuse(prog, exc)
     from rclpy.serialization import deserialize_message
     from ceva_ros.recording.bagio import message_class
-    from ceva_ros.recording.msgconv import csv_cell, flatten, get_field, msg_to_dict, to_yaml
+    from ceva_ros.recording.msgconv import (
+        csv_cell, flatten, get_field, msg_to_dict, select_joints, to_yaml)
     from ceva_ros.recording.recorder import subscription_qos
     limit = 1 if args.once else args.count
     state = {'n': 0, 'error': None, 'header_done': not args.header}
@@ -168,6 +169,12 @@ def run_echo(args, out=None):
                                   f'as {msgtype} (corrupt bytes or another type)')
                 return
             data = msg_to_dict(msg)
+            if args.valve:
+                try:
+                    data = select_joints(data, args.valve)
+                except KeyError as exc:
+                    state['error'] = f'--valve {args.valve}: {topic}: {exc.args[0]}'
+                    return
             if args.field:
                 try:
                     data = get_field(data, args.field)
@@ -220,6 +227,9 @@ def add_parser(sub):
     e.add_argument('--once', action='store_true', help='print one message and exit')
     e.add_argument('--count', type=int, default=0, help='exit after this many messages')
     e.add_argument('--field', help='print only this field (dotted, e.g. header.stamp)')
+    e.add_argument('--valve', metavar='VALVE',
+                   help="an engine signal: only this valve's joints (e.g. cyl2_intake1; "
+                        'docs/engine.md)')
     e.add_argument('--csv', action='store_true', help='print comma-separated rows')
     e.add_argument('--header', action='store_true', help='with --csv: a first row of names')
     e.add_argument('--timeout', type=float, default=10.0,

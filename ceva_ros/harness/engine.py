@@ -38,12 +38,16 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
                      domain_id: Optional[int] = None, settle: int = 0,
                      progress: Optional[Callable[[int, int], None]] = None,
                      log: Optional[Callable[[str], None]] = None,
-                     timeout_s: Optional[float] = None) -> Dict[str, Any]:
+                     timeout_s: Optional[float] = None,
+                     record: Optional[str] = None) -> Dict[str, Any]:
     """
     Run the engine of the engine nodes' parameter ``values`` on the graph; return its report.
 
     ``mode``: ``lockstep`` or ``realtime``; ``groups``: a key of :data:`ENGINE_LAYOUTS`.
-    Raises RuntimeError naming a process that died or a run that did not end in time.
+    ``record``: a bag directory (must not exist) for the run's rosbag2 MCAP bag, written after
+    the run from the groups' sample logs (:mod:`ceva_ros.recording.runbag`: every engine
+    signal, one message per sample for every valve; log times are the stamps). Raises
+    RuntimeError naming a process that died or a run that did not end in time.
     """
     from ceva_ros.harness.launch import Processes
     from ceva_ros.nodes.engine import build_engine
@@ -57,9 +61,14 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
     samples = engine.total_samples()
     ts = engine.Ts
     procs = Processes(domain_id, log)
-    record = tempfile.mkdtemp(prefix='ceva-engine-')
-    run_values = dict(values, samples=samples, lockstep=mode == 'lockstep', record_dir=record,
+    records = tempfile.mkdtemp(prefix='ceva-engine-')
+    if record is not None:
+        from ceva_ros.recording.bagio import prepare_output
+        prepare_output(record)  # (refused before anything starts: it exists, say)
+    run_values = dict(values, samples=samples, lockstep=mode == 'lockstep', record_dir=records,
                       start_at_s=-1.0)
+    if record is not None:
+        run_values['sample_log_dir'] = records
     nodes = [n for _, sides in ENGINE_LAYOUTS[groups] for n in sides]
     run_yaml = procs.write_params('/', {n: run_values for n in nodes})
     wall0 = time.monotonic()
@@ -75,7 +84,7 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
         started = time.monotonic()
         limit = timeout_s if timeout_s is not None else \
             START_TIMEOUT_S + (samples * ts * (1.0 if mode == 'realtime' else 20.0))
-        files = [os.path.join(record, f'{n}.rows.pickle') for n in nodes]
+        files = [os.path.join(records, f'{n}.rows.pickle') for n in nodes]
         last = -1.0
         while not all(os.path.exists(f) for f in files):
             dead = procs.dead()
@@ -85,7 +94,7 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
                 raise RuntimeError(f'the engine run did not end within {limit:g} s')
             if progress is not None and time.monotonic() - last >= 1.0:
                 last = time.monotonic()
-                progress(min(_progress(record, nodes), samples), samples)
+                progress(min(_progress(records, nodes), samples), samples)
             time.sleep(0.05)
         wall = time.monotonic() - started
         procs.stop()
@@ -93,11 +102,14 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
         for n, f in zip(nodes, files):
             with open(f, 'rb') as fh:
                 docs[n] = pickle.load(fh)
+        bag = None
+        if record is not None:
+            bag = _write_bag(record, records, engine)
     finally:
         procs.stop()
-        for name in os.listdir(record):
-            os.unlink(os.path.join(record, name))
-        os.rmdir(record)
+        for name in os.listdir(records):
+            os.unlink(os.path.join(records, name))
+        os.rmdir(records)
     if progress is not None:
         progress(samples, samples)
     report_engine = build_engine(values)
@@ -117,10 +129,25 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
                                               'late_samples', 'held_age_max', 'refused')}
                   for n in nodes},
     }
+    if bag is not None:
+        report['bag'] = bag
     report['graph']['skipped_samples'] = max(d['skipped_samples'] for d in docs.values())
     report['graph']['late_samples'] = sum(sum(d['late_samples'].values())
                                           for d in docs.values())
     return report
+
+
+def _write_bag(path: str, records: str, engine) -> Dict[str, Any]:
+    """Write the run's bag at ``path`` from the sample logs in ``records``; say what it holds."""
+    from ceva_ros.recording.runbag import write_run_bag
+    from ceva_ros.ros import topics
+    from ceva_ros.ros.samplelog import LogReader
+    logs = LogReader(records)
+    logs.update()
+    topics.engine_topics([v.name for v in engine.valves])
+    counts = write_run_bag(path, logs, '/')
+    return {'path': path, 'topics': len(counts), 'messages': sum(counts.values()),
+            'by_topic': counts}
 
 
 def _progress(record: str, nodes) -> int:

@@ -65,6 +65,9 @@ ENGINE_SPECS = (
     ParamSpec('changes', '', '1', "the engine's run-time changes, ';'-separated: "
               "'deactivate CYL@S', 'activate CYL@S', 'timing TARGET=OPEN:CLOSE@S' "
               '(docs/engine.md)', read_only=True),
+    ParamSpec('floor', False, '1', "a benchmark's floor: take and publish the same messages "
+              'at every sample without running the blocks (benchmarks/engine_graph.py)',
+              read_only=True),
     ParamSpec('record_dir', '', '1', 'a directory the node writes its per-valve records to '
               '(<node name>.rows.pickle); empty: none', read_only=True),
 )
@@ -147,6 +150,11 @@ class EngineSideNode(CevaNode):
         self.outs = {w: JointOutput(self, f'engine_{w}') for w in self.side.gives}
         self._values: Dict[str, Any] = {}
         self._written = False
+        #: the floor's outputs (each given wire's first sample, published again and again)
+        self._floor = self.side.step(0, dict.fromkeys(self.side.takes)) \
+            if self.params['floor'] else None
+        if self._floor is not None:
+            self.side.rows = [[] for _ in self.valves]
         for steps in self.side.steps:  # (the plants' compiled kernels, before sample 0)
             for s in steps:
                 core = s.core
@@ -163,7 +171,9 @@ class EngineSideNode(CevaNode):
                 values[w] = LOST
             else:
                 values[w] = None if inp.value_sample is None else inp.value
-        got = self.side.step(k - self.k_origin, values)
+        got = self._floor
+        if got is None:
+            got = self.side.step(k - self.k_origin, values)
         for w, vals in got.items():
             out = self.outs[w]
             if w == 'servo_command':

@@ -115,3 +115,28 @@ def csv_cell(value):
     if isinstance(value, float):
         return repr(value)
     return str(value)
+
+
+def select_joints(data, valve):
+    """
+    Keep one valve of an engine signal: the joints named ``valve`` or ``valve/...``.
+
+    ``data`` is a ``sensor_msgs/JointState`` as :func:`msg_to_dict` gives it; the result has
+    the same fields, with ``name`` and each non-empty ``position`` / ``velocity`` / ``effort``
+    reduced to that valve's joints. ``KeyError`` says why nothing can be selected (not a
+    JointState, or no such joint, naming the joints there are).
+    """
+    names = data.get('name') if isinstance(data, dict) else None
+    if not isinstance(names, list):
+        raise KeyError('not a sensor_msgs/JointState (no joint names to select from)')
+    keep = [i for i, n in enumerate(names) if n == valve or n.startswith(valve + '/')]
+    if not keep:
+        shown = [n for n in names if '/' not in n]
+        raise KeyError(f'no joint {valve!r} (joints: {", ".join(shown) or "none"})')
+    out = dict(data)
+    out['name'] = [names[i] for i in keep]
+    for fld in ('position', 'velocity', 'effort'):
+        values = data.get(fld)
+        if isinstance(values, list) and len(values) == len(names):
+            out[fld] = [values[i] for i in keep]
+    return out
