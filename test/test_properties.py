@@ -359,7 +359,7 @@ def _stubbed_back_ends(world):
            'peak_close_velocity_mps': -1.0, 'opening_time_ms': 5.0, 'closing_time_ms': 5.0,
            'landing_velocity_mps': 0.1, 'bounces': 0}
 
-    def export_csv(bag, out, topics=None, progress=None):
+    def export_csv(bag, out, topics=None, progress=None, valve=None):
         open_any(bag).close()  # the bag checks are real
         return {}
 
