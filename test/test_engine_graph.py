@@ -254,3 +254,54 @@ def test_a_hardware_side_whose_commands_stop_seats_every_valve(context):
         ex.shutdown(timeout_sec=1.0)
         hw.destroy_node()
         sender.destroy_node()
+
+
+@pytest.mark.parametrize('lead_s', [0.0, 8e-4])
+def test_lead_runs_a_sample_ahead_once_its_inputs_are_in(context, lead_s):
+    """``lead_s``: sample k runs before k Ts when the command of k - 1 is in; 0: never early."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+    values = dict(VALUES, engine='1x1', cycles=200, changes='', lead_s=lead_s)
+    ex = EventsExecutor(context=context)
+    group = build_engine_group(context, ('engine_hardware',),
+                               parameter_overrides=_overrides(values))
+    hw = group.nodes[0]
+    sender = rclpy.create_node('commander', context=context)
+    t = topics.topic('engine_servo_command')
+    pub = sender.create_publisher(JointState, t.name, topics.SIGNAL_PUB_QOS)
+    sent = set()
+
+    def send():  # the command of the sample running now on the wall clock, once
+        k = time.time_ns() // 1_000_000
+        if k not in sent:
+            sent.add(k)
+            msg = JointState(name=list(t.channels), effort=[0.0])
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000,
+                                                                    1_000_000_000)
+            pub.publish(msg)
+    sender.create_timer(2e-4, send)
+    early = []
+    run_sample = group.run_sample
+
+    def timed(k, steady_ns):
+        early.append(k * 1_000_000 - time.time_ns())
+        run_sample(k, steady_ns)
+    group.run_sample = timed
+    try:
+        group.start()
+        ex.add_node(hw)
+        ex.add_node(sender)
+        clock = group.clock
+        group.set_start(0.0)
+        assert clock.spin(ex, lambda: clock.ticks >= 400, timeout_s=30.0)
+        early = sorted(early[100:])
+        median = early[len(early) // 2]
+        if lead_s:
+            assert median > 100_000, f'median {median} ns ahead: not run ahead'
+            assert early[-1] <= lead_s * 1e9 + 50_000  # (never more than lead_s ahead)
+        else:
+            assert early[-1] <= 20_000, f'{early[-1]} ns ahead without lead_s'
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        hw.destroy_node()
+        sender.destroy_node()

@@ -20,7 +20,8 @@ from ceva_ros.core.topology import outputs_of, wire, WIRES
 
 #: The parameters of the process group (every member must agree).
 GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',
-                'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s')
+                'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s',
+                'lead_s')
 
 
 class ProcessGroup:

@@ -124,6 +124,7 @@ class RealtimeClock(SampleClock):
         self.margin_ns = int(p['spin_margin_s'] * NS_PER_S)
         self.catch_up = p['max_catch_up_samples']
         self.wait_ns = int(p['input_wait_s'] * NS_PER_S)
+        self.lead_ns = int(p['lead_s'] * NS_PER_S)
         self.samples = p['samples']  # 0: run until stopped
         self._timer = None
         self._first: Optional[int] = None
@@ -191,7 +192,9 @@ class RealtimeClock(SampleClock):
         Between samples the executor is served (``spin_once`` with a timeout that ends
         ``spin_margin_s`` before the next sample); the rest is a busy-wait to the sample's
         start (and, with ``input_wait_s``, up to that long for the cross-process inputs of
-        the previous sample). Samples missed by up to ``max_catch_up_samples`` are run late,
+        the previous sample). With ``lead_s``, a group with cross-process inputs runs a sample
+        up to that long before its time as soon as every such input of the previous sample
+        is in (the executor's wait ends with each arrival). Samples missed by up to ``max_catch_up_samples`` are run late,
         back to back; beyond that they are skipped and counted. The timer is off meanwhile and
         back on afterwards. Returns the last value of ``until()``.
         """
@@ -203,6 +206,8 @@ class RealtimeClock(SampleClock):
         if self._timer is not None:
             self._timer.cancel()
         served = time.monotonic_ns()
+        group = self.group
+        lead = self.lead_ns if group.dds_inputs else 0
         try:
             deadline = None
             while not until():
@@ -219,8 +224,15 @@ class RealtimeClock(SampleClock):
                         continue
                     deadline = first * ts
                 rem = deadline - now_ns()
+                if lead and rem <= lead and self.k is not None:
+                    group.poll()
+                    if group.ready(deadline // ts):  # every input of k - 1 is in: run k now
+                        self.run(deadline // ts, time.monotonic_ns())
+                        deadline += ts
+                        continue
                 if rem > margin:
-                    executor.spin_once(timeout_sec=min(rem - margin, 50_000_000) / NS_PER_S)
+                    wait = rem - margin if not lead or rem <= lead else rem - lead
+                    executor.spin_once(timeout_sec=min(wait, 50_000_000) / NS_PER_S)
                     served = time.monotonic_ns()
                     continue
                 if time.monotonic_ns() - served > SERVE_EVERY_NS:
