@@ -196,7 +196,8 @@ class RealtimeClock(SampleClock):
         up to that long before its time as soon as every such input of the previous sample
         is in (the executor's wait ends with each arrival). Samples missed by up to
         ``max_catch_up_samples`` are run late, back to back; beyond that they are skipped and
-        counted. The timer is off meanwhile and back on afterwards. Returns the last value of ``until()``.
+        counted. The timer is off meanwhile and back on afterwards. Returns the last value of
+        ``until()``.
         """
         ts = self.ts_ns
         margin = self.margin_ns
