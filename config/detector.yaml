@@ -22,8 +22,8 @@
     max_catch_up_samples: 5
     # group, real time: at sample k, wait up to this long for the cross-process inputs of k - 1 before running with what is there (0: sample the inputs at k * Ts, as the MicroAutoBox does) [s], [0, 0.0005] s, read-only
     input_wait_s: 0.0
-    # group, real time: run sample k up to this long before k * Ts as soon as every cross-process input of k - 1 has arrived (the emulated hardware: its sample k depends only on the inputs of k - 1, so it may be computed ahead; its stamp stays k * Ts); 0: at k * Ts [s], [0, 0.0009] s, read-only
-    lead_s: 0.0
+    # group, real time: run sample k up to this long before k * Ts as soon as every cross-process input of k - 1 has arrived (sample k of a block depends only on its inputs of k - 1: the same values, computed ahead; its stamp stays k * Ts); 0: every sample at k * Ts [s], [0, 0.0009] s, read-only
+    lead_s: 0.0008
     # real time: an input not refreshed for this long (wall time, and as many of the node's own ticks) is stale [s], (0, 10] s
     input_timeout_s: 0.02
     # a message stamped ahead of the receiver's clock by more than this is refused [s], [0, 10] s

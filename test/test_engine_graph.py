@@ -201,15 +201,21 @@ def test_one_valve_of_an_engine_signal_is_selected_by_name():
         select_joints({'data': 1}, 'cyl1_intake1')
 
 
-def test_the_engine_in_real_time_holds_the_offline_cycles_within_half_a_ms(tmp_path):
+def test_the_engine_in_real_time_on_one_sample_clock_gives_the_offline_cycles(tmp_path):
+    """One process, one sample clock: unless the machine skipped samples, exactly offline."""
     report, err = _run(tmp_path, '--mode', 'realtime', '--groups', 'one')
     offline = _offline()
-    assert report['graph']['mode'] == 'realtime'
+    g = report['graph']
+    assert g['mode'] == 'realtime' and g['late_samples'] == 0  # (no cross-process input)
+    if g['skipped_samples'] == 0:
+        assert _json(report) == _json(offline)
+        return
+    # a stall of the machine skipped samples: the valves lost that time, the cycles go on
     for name, valve in offline['valves'].items():
         got = report['valves'][name]['cycles']
         assert len(got) == len(valve['cycles']), name
         for a, b in zip(got[1:], valve['cycles'][1:]):
-            assert abs(a['opening_error_ms'] - b['opening_error_ms']) < 0.5, name
+            assert abs(a['opening_error_ms'] - b['opening_error_ms']) < 2.5, name
 
 
 def test_a_hardware_side_whose_commands_stop_seats_every_valve(context):

@@ -30,12 +30,6 @@ ENGINE_LAYOUTS = {
     'bench': (('hardware', ('engine_hardware',)), ('controller', ('engine_controller',))),
 }
 
-#: Real time, two processes: the hardware side computes a sample up to this long ahead, as
-#: soon as the controller's command of the sample before is in (``lead_s``: its sample k
-#: depends on the commands up to k - 1 only), so that its 16 valves' work and its messages are
-#: in before the controller's next sample (docs/engine.md).
-HARDWARE_LEAD_S = 8e-4
-
 #: Seconds a run may take beyond its samples' time (real time) or in all (lockstep: at least).
 START_TIMEOUT_S = 120.0
 
@@ -76,10 +70,7 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
     if record is not None:
         run_values['sample_log_dir'] = records
     nodes = [n for _, sides in ENGINE_LAYOUTS[groups] for n in sides]
-    per_node = {n: dict(run_values) for n in nodes}
-    if mode == 'realtime' and groups == 'bench' and 'lead_s' not in values:
-        per_node['engine_hardware']['lead_s'] = HARDWARE_LEAD_S
-    run_yaml = procs.write_params('/', per_node)
+    run_yaml = procs.write_params('/', {n: run_values for n in nodes})
     wall0 = time.monotonic()
     try:
         for arg, sides in ENGINE_LAYOUTS[groups]:

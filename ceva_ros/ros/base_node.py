@@ -77,10 +77,10 @@ BASE_SPECS = (
               'for the cross-process inputs of k - 1 before running with what is there (0: '
               'sample the inputs at k * Ts, as the MicroAutoBox does)', low=0.0, high=5e-4,
               read_only=True),
-    ParamSpec('lead_s', 0.0, 's', 'group, real time: run sample k up to this long before '
-              'k * Ts as soon as every cross-process input of k - 1 has arrived (the emulated '
-              'hardware: its sample k depends only on the inputs of k - 1, so it may be '
-              'computed ahead; its stamp stays k * Ts); 0: at k * Ts', low=0.0, high=9e-4,
+    ParamSpec('lead_s', 8e-4, 's', 'group, real time: run sample k up to this long before '
+              'k * Ts as soon as every cross-process input of k - 1 has arrived (sample k of '
+              'a block depends only on its inputs of k - 1: the same values, computed ahead; '
+              'its stamp stays k * Ts); 0: every sample at k * Ts', low=0.0, high=9e-4,
               read_only=True),
     ParamSpec('input_timeout_s', 0.02, 's', 'real time: an input not refreshed for this long '
               "(wall time, and as many of the node's own ticks) is stale", low=0.0, high=10.0,
