@@ -311,3 +311,42 @@ def test_lead_runs_a_sample_ahead_once_its_inputs_are_in(context, lead_s):
         ex.shutdown(timeout_sec=1.0)
         hw.destroy_node()
         sender.destroy_node()
+
+
+def test_a_run_time_change_applies_from_the_next_sample_or_is_refused(context):
+    """``change`` on the running controller: as the offline engine with that change then."""
+    n = build_engine(dict(VALUES, changes='')).total_samples()
+    values = dict(VALUES, changes='', lockstep=True, samples=200)
+    ex = EventsExecutor(context=context)
+    group = build_engine_group(context, parameter_overrides=_overrides(values))
+    try:
+        group.start()
+        for node in group.nodes:
+            ex.add_node(node)
+        hw, ctl = group.nodes
+        group.set_start(0.0)
+        assert spin_until(ex, lambda: group.clock.done, 30.0)  # (samples 0..199)
+        refused = ctl.set_parameters([Parameter('change', value='deactivate 3')])[0]
+        assert not refused.successful and 'cylinders 1..2' in refused.reason
+        refused = hw.set_parameters([Parameter('change', value='deactivate 2')])[0]
+        assert not refused.successful and 'engine_controller' in refused.reason
+        assert ctl.engine.applied == []  # (nothing changed)
+        assert ctl.set_parameters([Parameter('change', value='deactivate 2')])[0].successful
+        group.clock.extend(n - 200)
+        assert spin_until(ex, lambda: group.clock.done, 60.0)
+        (applied,) = ctl.engine.applied
+        assert applied['time_s'] == 0.2 and applied['kind'] == 'deactivate'  # (sample 200)
+        joined = build_engine(dict(VALUES, changes=''))
+        merge_rows(joined, hw.side.rows, ctl.side.rows)
+        joined.applied = ctl.engine.applied
+        offline = build_engine(dict(VALUES, changes=f'deactivate 2@{applied["time_s"]!r}'))
+        got = joined.report(1)
+        assert _json(got) == _json(offline.run().report(1))
+        plain = build_engine(dict(VALUES, changes='')).run().report(1)
+        assert len(got['valves']['cyl2_intake1']['cycles']) < \
+            len(plain['valves']['cyl2_intake1']['cycles'])  # (the change did something)
+        assert ctl.side.rows[0][n - 1][0] == n - 1
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for node in group.nodes:
+            node.destroy_node()

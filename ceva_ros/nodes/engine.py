@@ -27,6 +27,7 @@ process stops); ``ceva-bench run --engine`` makes the engine's report from these
 (:func:`ceva_ros.core.engine_sides.merge_rows`).
 """
 
+import gc
 import math
 import os
 import pickle
@@ -65,6 +66,10 @@ ENGINE_SPECS = (
     ParamSpec('changes', '', '1', "the engine's run-time changes, ';'-separated: "
               "'deactivate CYL@S', 'activate CYL@S', 'timing TARGET=OPEN:CLOSE@S' "
               '(docs/engine.md)', read_only=True),
+    ParamSpec('change', '', '1', 'engine_controller, at run time: a change of the engine from '
+              "the next sample on: 'deactivate CYL', 'activate CYL' or 'timing "
+              "TARGET=OPEN:CLOSE' (docs/engine.md); one that cannot be is refused and changes "
+              'nothing'),
     ParamSpec('floor', False, '1', "a benchmark's floor: take and publish the same messages "
               'at every sample without running the blocks (benchmarks/engine_graph.py)',
               read_only=True),
@@ -74,6 +79,13 @@ ENGINE_SPECS = (
 
 #: A node with a ``record_dir`` says how far it got there every this many samples.
 PROGRESS_SAMPLES = 500
+
+#: The records of every valve (about a hundred tuples a sample for 16 valves) live for the
+#: run: every this many samples they are moved out of the garbage collector's view
+#: (``gc.freeze()``, a list splice), so that no collection scans them again and again. Left to
+#: the collector, its collections of them grew to pauses of tens of ms, which skipped
+#: thousands of samples of a 60 s real-time run (docs/benchmarks.md).
+FREEZE_SAMPLES = 20
 
 #: Each engine signal's decoder.
 PARSERS = {
@@ -133,7 +145,8 @@ class EngineSideNode(CevaNode):
         if side not in SIDES:
             raise ValueError(f'side={side!r} not allowed: one of {", ".join(SIDES)}')
         self.block = side
-        super().__init__(node_name or side, node_specs=ENGINE_SPECS, block=side, **kwargs)
+        super().__init__(node_name or side, node_specs=ENGINE_SPECS, block=side,
+                         settable=('change',), **kwargs)
         from ceva_ros.core.engine import EngineError
         from ceva_ros.core.engine_sides import EngineSide
         try:
@@ -186,6 +199,8 @@ class EngineSideNode(CevaNode):
                 out.position[:], out.velocity[:], out.effort[:] = engine_detector_arrays(vals)
             out.publish(k, vals)
         done = k - self.k_origin + 1
+        if done % FREEZE_SAMPLES == 0:
+            gc.freeze()
         if done % PROGRESS_SAMPLES == 0 and self.params['record_dir']:
             self._progress(done)
         samples = self.params['samples']
@@ -199,6 +214,27 @@ class EngineSideNode(CevaNode):
                 f.write(str(done))
         except OSError:
             pass
+
+    def check_parameter(self, name: str, value: Any) -> None:
+        """``change`` at run time: applied from the next sample on, or refused (ValueError)."""
+        super().check_parameter(name, value)
+        if name != 'change' or not str(value).strip():
+            return
+        from ceva_ros.core.engine import EngineError
+        from ceva_ros.core.engine_bench import parse_change
+        if self.side is None or 'ecu_timing_generator' not in self.side.blocks:
+            raise ValueError(f'parameter change={value!r}: the engine_controller changes the '
+                             'engine (its timing generator), not this node')
+        kind, _, rest = str(value).strip().partition(' ')
+        if kind not in ('deactivate', 'activate', 'timing'):
+            raise ValueError(f'parameter change={value!r}: begin with deactivate, activate or '
+                             'timing')
+        t = 0.0 if self.k is None else (self.k + 1 - self.k_origin) * self.Ts
+        try:
+            change = parse_change(kind, f'{rest.strip()}@{t!r}')
+            self.side.apply_now(change)  # (all or nothing: a refused one changes nothing)
+        except EngineError as exc:
+            raise ValueError(f'parameter change={value!r} refused: {exc}') from None
 
     def write_records(self) -> None:
         """Write the per-valve records to ``record_dir`` (once; atomically)."""
