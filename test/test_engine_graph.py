@@ -159,13 +159,13 @@ def test_the_engine_on_two_processes_in_lockstep_gives_the_offline_engine(tmp_pa
     assert g['skipped_samples'] == 0 and g['late_samples'] == 0
     assert 'graph: lockstep, bench' in err
     n = g['samples']
-    assert report['bag']['by_topic'] == {f'/engine/{t}': n for t in (
+    assert report['bag']['by_topic'] == {f'/ceva/engine/{t}': n for t in (
         'servo/command', 'laser/lift', 'open_detector/state', 'close_detector/state')}
     # one valve of it: its command rises where the offline engine's pulses were issued
     assert cli.main(['export', str(bag), '--csv', str(tmp_path / 'csv'), '--valve',
                      'cyl2_intake1', '--quiet']) == 0
     import csv
-    with open(tmp_path / 'csv' / 'engine__servo__command.csv') as f:
+    with open(tmp_path / 'csv' / 'ceva__engine__servo__command.csv') as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == n and {r['name[0]'] for r in rows} == {'cyl2_intake1'}
     on = [float(r['effort[0]']) > 6.0 for r in rows]

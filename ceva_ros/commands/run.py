@@ -268,7 +268,8 @@ def _engine_graph(args, sc, settle, domain, bench) -> int:
     try:
         report = run_engine_graph(values, args.mode, args.groups, domain_id=domain,
                                   settle=settle, progress=progress,
-                                  log=lambda t: print(t, file=sys.stderr), record=args.record)
+                                  log=lambda t: print(t, file=sys.stderr), record=args.record,
+                                  namespace=args.namespace)
     except (RuntimeError, ValueError) as exc:
         print(f'ceva-bench run: {exc}', file=sys.stderr)
         return 1

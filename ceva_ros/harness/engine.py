@@ -39,17 +39,18 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
                      progress: Optional[Callable[[int, int], None]] = None,
                      log: Optional[Callable[[str], None]] = None,
                      timeout_s: Optional[float] = None,
-                     record: Optional[str] = None) -> Dict[str, Any]:
+                     record: Optional[str] = None, namespace: str = '/ceva') -> Dict[str, Any]:
     """
     Run the engine of the engine nodes' parameter ``values`` on the graph; return its report.
 
-    ``mode``: ``lockstep`` or ``realtime``; ``groups``: a key of :data:`ENGINE_LAYOUTS`.
+    ``mode``: ``lockstep`` or ``realtime``; ``groups``: a key of :data:`ENGINE_LAYOUTS`;
+    ``namespace``: where the engine nodes and their topics are (``/ceva/engine/laser/lift``).
     ``record``: a bag directory (must not exist) for the run's rosbag2 MCAP bag, written after
     the run from the groups' sample logs (:mod:`ceva_ros.recording.runbag`: every engine
     signal, one message per sample for every valve; log times are the stamps). Raises
     RuntimeError naming a process that died or a run that did not end in time.
     """
-    from ceva_ros.harness.launch import Processes
+    from ceva_ros.harness.launch import fqn, Processes
     from ceva_ros.nodes.engine import build_engine
     if groups not in ENGINE_LAYOUTS:
         raise ValueError(f'groups={groups!r} not allowed with an engine: one of '
@@ -70,17 +71,17 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
     if record is not None:
         run_values['sample_log_dir'] = records
     nodes = [n for _, sides in ENGINE_LAYOUTS[groups] for n in sides]
-    run_yaml = procs.write_params('/', {n: run_values for n in nodes})
+    run_yaml = procs.write_params(namespace, {n: run_values for n in nodes})
     wall0 = time.monotonic()
     try:
         for arg, sides in ENGINE_LAYOUTS[groups]:
             cmd = [sys.executable, '-m', 'ceva_ros.nodes.engine']
             if arg != 'engine':
                 cmd.append(arg)
-            cmd += ['--ros-args', '--params-file', run_yaml]
+            cmd += ['--ros-args', '--params-file', run_yaml, '-r', f'__ns:={namespace}']
             procs.start(','.join(sides), cmd, f'engine process {",".join(sides)}',
                         env={'CEVA_DUPLICATE_CHECK_S': '0'})
-        _release(procs, [f'/{n}' for n in nodes], domain_id, mode, log)
+        _release(procs, [fqn(namespace, n) for n in nodes], domain_id, mode, log)
         started = time.monotonic()
         limit = timeout_s if timeout_s is not None else \
             START_TIMEOUT_S + (samples * ts * (1.0 if mode == 'realtime' else 20.0))
@@ -104,7 +105,7 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
                 docs[n] = pickle.load(fh)
         bag = None
         if record is not None:
-            bag = _write_bag(record, records, engine)
+            bag = _write_bag(record, records, engine, namespace)
     finally:
         procs.stop()
         for name in os.listdir(records):
@@ -137,7 +138,7 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
     return report
 
 
-def _write_bag(path: str, records: str, engine) -> Dict[str, Any]:
+def _write_bag(path: str, records: str, engine, namespace: str) -> Dict[str, Any]:
     """Write the run's bag at ``path`` from the sample logs in ``records``; say what it holds."""
     from ceva_ros.recording.runbag import write_run_bag
     from ceva_ros.ros import topics
@@ -145,7 +146,7 @@ def _write_bag(path: str, records: str, engine) -> Dict[str, Any]:
     logs = LogReader(records)
     logs.update()
     topics.engine_topics([v.name for v in engine.valves])
-    counts = write_run_bag(path, logs, '/')
+    counts = write_run_bag(path, logs, namespace)
     return {'path': path, 'topics': len(counts), 'messages': sum(counts.values()),
             'by_topic': counts}
 
