@@ -25,25 +25,11 @@ the floor and every valve's settled error at most 1 ms (improved controller, -3 
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
-import time
 
-BIN = os.path.join(os.path.dirname(sys.executable), 'ceva-bench')
-
-
-def run(argv, report):
-    """Run ``ceva-bench run ARGV --report REPORT``; return (report, wall s, CPU s of all)."""
-    t0 = time.monotonic()
-    before = os.times()
-    subprocess.run([BIN, 'run', *argv, '--report', report], check=True,
-                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    after = os.times()
-    cpu = (after.children_user - before.children_user) + \
-        (after.children_system - before.children_system)
-    with open(report) as f:
-        return json.load(f), time.monotonic() - t0, cpu
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from engine import run  # noqa: E402 (ceva-bench run ARGV --report R: report, wall s, CPU s)
 
 
 def late_share(graph) -> float:

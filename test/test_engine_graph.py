@@ -210,35 +210,51 @@ def test_the_engine_in_real_time_on_one_sample_clock_gives_the_offline_cycles(tm
     if g['skipped_samples'] == 0:
         assert _json(report) == _json(offline)
         return
-    # a stall of the machine skipped samples: the valves lost that time, the cycles go on
+    # a stall of the machine skipped samples (the first ones, mostly: a process that slept
+    # until its start): the valves lost that time and maybe a pulse, the others go on
     for name, valve in offline['valves'].items():
         got = report['valves'][name]['cycles']
-        assert len(got) == len(valve['cycles']), name
-        for a, b in zip(got[1:], valve['cycles'][1:]):
-            assert abs(a['opening_error_ms'] - b['opening_error_ms']) < 2.5, name
+        assert len(got) >= len(valve['cycles']) - 1, name
+        for a in got:
+            b = min(valve['cycles'], key=lambda c: abs(c['command_open_s'] - a['command_open_s']))
+            if abs(b['command_open_s'] - a['command_open_s']) < 5e-3 and b['cycle'] > 0:
+                assert abs(a['opening_error_ms'] - b['opening_error_ms']) < 2.5, name
+
+
+def _hardware_with_commander(context, values, volts, period_s=1e-3):
+    """
+    Return (executor, group, hardware node, sender node, sending flag) of a real-time test.
+
+    The engine's hardware side alone, and a plain rclpy node that publishes
+    ``engine/servo/command`` at ``volts`` for every valve while ``sending[0]``, each message
+    stamped with the sample the wall clock is in (once per sample).
+    """
+    import rclpy
+    from sensor_msgs.msg import JointState
+    ex = EventsExecutor(context=context)
+    group = build_engine_group(context, ('engine_hardware',),
+                               parameter_overrides=_overrides(values))
+    sender = rclpy.create_node('commander', context=context)
+    t = topics.topic('engine_servo_command')
+    pub = sender.create_publisher(JointState, t.name, topics.SIGNAL_PUB_QOS)
+    sending, sent = [True], set()
+
+    def send():
+        k = time.time_ns() // 1_000_000
+        if sending[0] and k not in sent:
+            sent.add(k)
+            msg = JointState(name=list(t.channels), effort=[volts] * len(t.channels))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000,
+                                                                    1_000_000_000)
+            pub.publish(msg)
+    sender.create_timer(period_s, send)
+    return ex, group, group.nodes[0], sender, sending
 
 
 def test_a_hardware_side_whose_commands_stop_seats_every_valve(context):
     """Real time: 12 V from a plain publisher opens both valves; when it stops, both seat."""
-    import rclpy
-    from sensor_msgs.msg import JointState
     values = dict(VALUES, engine='1x2', cycles=200, changes='')
-    ex = EventsExecutor(context=context)
-    group = build_engine_group(context, ('engine_hardware',),
-                               parameter_overrides=_overrides(values))
-    hw = group.nodes[0]
-    sender = rclpy.create_node('commander', context=context)
-    t = topics.topic('engine_servo_command')
-    pub = sender.create_publisher(JointState, t.name, topics.SIGNAL_PUB_QOS)
-    sending = [True]
-
-    def send():
-        if sending[0]:
-            msg = JointState(name=list(t.channels), effort=[12.0] * len(t.channels))
-            ns = time.time_ns() // 1_000_000 * 1_000_000
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-            pub.publish(msg)
-    sender.create_timer(1e-3, send)
+    ex, group, hw, sender, sending = _hardware_with_commander(context, values, 12.0)
 
     def last():
         return [rows[-1][1] for rows in hw.side.rows] if hw.side.rows[0] else []
@@ -265,27 +281,8 @@ def test_a_hardware_side_whose_commands_stop_seats_every_valve(context):
 @pytest.mark.parametrize('lead_s', [0.0, 8e-4])
 def test_lead_runs_a_sample_ahead_once_its_inputs_are_in(context, lead_s):
     """``lead_s``: sample k runs before k Ts when the command of k - 1 is in; 0: never early."""
-    import rclpy
-    from sensor_msgs.msg import JointState
     values = dict(VALUES, engine='1x1', cycles=200, changes='', lead_s=lead_s)
-    ex = EventsExecutor(context=context)
-    group = build_engine_group(context, ('engine_hardware',),
-                               parameter_overrides=_overrides(values))
-    hw = group.nodes[0]
-    sender = rclpy.create_node('commander', context=context)
-    t = topics.topic('engine_servo_command')
-    pub = sender.create_publisher(JointState, t.name, topics.SIGNAL_PUB_QOS)
-    sent = set()
-
-    def send():  # the command of the sample running now on the wall clock, once
-        k = time.time_ns() // 1_000_000
-        if k not in sent:
-            sent.add(k)
-            msg = JointState(name=list(t.channels), effort=[0.0])
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000,
-                                                                    1_000_000_000)
-            pub.publish(msg)
-    sender.create_timer(2e-4, send)
+    ex, group, hw, sender, _ = _hardware_with_commander(context, values, 0.0, 2e-4)
     early = []
     run_sample = group.run_sample
 

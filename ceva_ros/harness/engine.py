@@ -73,6 +73,7 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
     nodes = [n for _, sides in ENGINE_LAYOUTS[groups] for n in sides]
     run_yaml = procs.write_params(namespace, {n: run_values for n in nodes})
     wall0 = time.monotonic()
+    close = None
     try:
         for arg, sides in ENGINE_LAYOUTS[groups]:
             cmd = [sys.executable, '-m', 'ceva_ros.nodes.engine']
@@ -81,7 +82,7 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
             cmd += ['--ros-args', '--params-file', run_yaml, '-r', f'__ns:={namespace}']
             procs.start(','.join(sides), cmd, f'engine process {",".join(sides)}',
                         env={'CEVA_DUPLICATE_CHECK_S': '0'})
-        _release(procs, [fqn(namespace, n) for n in nodes], domain_id, mode, log)
+        close = _release(procs, [fqn(namespace, n) for n in nodes], domain_id, mode, log)
         started = time.monotonic()
         limit = timeout_s if timeout_s is not None else \
             START_TIMEOUT_S + (samples * ts * (1.0 if mode == 'realtime' else 20.0))
@@ -108,6 +109,8 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
             bag = _write_bag(record, records, engine, namespace)
     finally:
         procs.stop()
+        if close is not None:
+            close()
         for name in os.listdir(records):
             os.unlink(os.path.join(records, name))
         os.rmdir(records)
@@ -163,8 +166,13 @@ def _progress(record: str, nodes) -> int:
     return min(done) if done else 0
 
 
-def _release(procs, targets, domain_id, mode: str, log) -> None:
-    """Start the held engine nodes on one sample (their ``start_at_s``), once all are up."""
+def _release(procs, targets, domain_id, mode: str, log) -> Callable[[], None]:
+    """
+    Start the held engine nodes on one sample (their ``start_at_s``), once all are up.
+
+    Returns the function that ends the harness's own node: called after the run, so that its
+    leaving the graph is not an event the nodes' sample loops serve while they run.
+    """
     import rclpy
     from rclpy.experimental import EventsExecutor
     from ceva_ros.harness.launch import release
@@ -175,6 +183,13 @@ def _release(procs, targets, domain_id, mode: str, log) -> None:
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = executor = None
+
+    def close() -> None:
+        if executor is not None:
+            executor.shutdown(timeout_sec=1.0)
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
     try:
         node = rclpy.create_node('ceva_engine_harness', context=ctx)
         executor = EventsExecutor(context=ctx)
@@ -198,9 +213,7 @@ def _release(procs, targets, domain_id, mode: str, log) -> None:
         failed = release(node, executor, targets, value, 10.0)
         if failed:
             raise RuntimeError(f'the engine nodes {", ".join(failed)} refused their start')
-    finally:
-        if executor is not None:
-            executor.shutdown(timeout_sec=1.0)
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
+    except BaseException:
+        close()
+        raise
+    return close
