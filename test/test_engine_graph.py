@@ -160,7 +160,8 @@ def test_the_engine_on_two_processes_in_lockstep_gives_the_offline_engine(tmp_pa
     assert 'graph: lockstep, bench' in err
     n = g['samples']
     assert report['bag']['by_topic'] == {f'/ceva/engine/{t}': n for t in (
-        'servo/command', 'laser/lift', 'open_detector/state', 'close_detector/state')}
+        'servo/command', 'laser/lift', 'open_detector/state', 'close_detector/state',
+        'controller/status')}
     # one valve of it: its command rises where the offline engine's pulses were issued
     assert cli.main(['export', str(bag), '--csv', str(tmp_path / 'csv'), '--valve',
                      'cyl2_intake1', '--quiet']) == 0

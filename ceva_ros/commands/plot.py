@@ -24,6 +24,8 @@ SUFFIXES = {'state': 'valve/state', 'command': 'servo/command', 'status': 'contr
             'b_hat': 'identifier/b_hat', 'desired': 'ecu/desired'}
 #: ``--valve``: the engine signals that stand for them (docs/engine.md), one joint per valve.
 ENGINE_SUFFIXES = {'state': 'engine/laser/lift', 'command': 'engine/servo/command'}
+#: ``--valve``: K, E_timing and b_hat of every valve (optional in a bag).
+ENGINE_STATUS_SUFFIX = 'engine/controller/status'
 #: Published on change only (a healthy run's bag may not hold it): read for the fault shading.
 FAULTS_SUFFIX = 'faults/active'
 
@@ -60,6 +62,18 @@ def _one_valve(series, valve, topic):
     return out
 
 
+def _engine_status(series):
+    """Return one valve's ``engine/controller/status`` as ``controller/status``, ``b_hat``."""
+    status, b_hat = [], []
+    for ns, d in series:
+        pos, vel, eff = d.get('position') or [0.0], d.get('velocity') or [0.0], \
+            d.get('effort') or [0.0, 0.0]
+        status.append((ns, dict(d, name=['K', 'e_timing_open_s', 'e_timing_close_s'],
+                                position=[pos[0], eff[0], eff[-1]])))
+        b_hat.append((ns, dict(d, name=['b_hat'], position=[vel[0]])))
+    return status, b_hat
+
+
 def load_run(bag, valve=None):
     """
     Read the signals of one run from a bag into arrays and per-cycle lists.
@@ -71,7 +85,8 @@ def load_run(bag, valve=None):
 
     ``valve``: an engine's bag, one valve of it (``cyl2_intake1``): the lift is that valve's
     measured lift (``engine/laser/lift``), the command its servo command
-    (``engine/servo/command``); the velocity and the per-cycle panels stay empty.
+    (``engine/servo/command``), and K, E_timing and b_hat come from that valve's joints of
+    ``engine/controller/status``; the velocity panel stays empty.
     """
     import numpy as np
     from ceva_ros.recording.bagio import BagError
@@ -87,8 +102,13 @@ def load_run(bag, valve=None):
     if valve is not None:
         for k in ENGINE_SUFFIXES:
             get[k] = _one_valve(get[k], valve, topics[k])
+        status = find_topic(names, ENGINE_STATUS_SUFFIX)
+        if status:
+            get['status'], get['b_hat'] = _engine_status(
+                _one_valve(read_topics(bag, [status])[status], valve, status))
+            topics['status'] = topics['b_hat'] = status
     run = {'missing': [suffixes[k] or SUFFIXES[k] for k, t in topics.items()
-                       if not t or not data[t]], 'topics': topics}
+                       if not t or not get[k]], 'topics': topics}
     faults_topic = find_topic(names, FAULTS_SUFFIX)
     run['fault_spans'] = _fault_spans(read_topics(bag, [faults_topic])[faults_topic]
                                       if faults_topic else [])

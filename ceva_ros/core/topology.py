@@ -61,6 +61,7 @@ ENGINE_WIRES: Dict[str, Wire] = {w.key: w for w in (
     Wire('engine_laser_lift', 'engine_hardware', ('engine_controller',)),
     Wire('engine_open_detector_state', 'engine_hardware', ('engine_controller',)),
     Wire('engine_close_detector_state', 'engine_hardware', ('engine_controller',)),
+    Wire('engine_controller_status', 'engine_controller', ()),
 )}
 
 

@@ -161,6 +161,9 @@ class EngineSideNode(CevaNode):
                            fault=f'engine_{w}_lost')
         self._takes = tuple((w, self.inputs[f'engine_{w}']) for w in self.side.takes)
         self.outs = {w: JointOutput(self, f'engine_{w}') for w in self.side.gives}
+        #: the controller side's status of every valve (K, b_hat, E_timing; for users)
+        self.status_out = JointOutput(self, 'engine_controller_status') \
+            if 'timing_controller' in self.side.blocks else None
         self._values: Dict[str, Any] = {}
         self._written = False
         #: the floor's outputs (each given wire's first sample, published again and again)
@@ -198,6 +201,17 @@ class EngineSideNode(CevaNode):
             else:
                 out.position[:], out.velocity[:], out.effort[:] = engine_detector_arrays(vals)
             out.publish(k, vals)
+        status = self.status_out
+        if status is not None and self._floor is None:
+            n = len(self.valves)
+            pos, vel, eff = status.position, status.velocity, status.effort
+            for i, rows in enumerate(self.side.rows):
+                _, idt, _ecu, ctl = rows[-1]
+                pos[i] = float(ctl.k)
+                vel[i] = idt.b_hat
+                eff[i] = ctl.e_timing_open_s
+                eff[n + i] = ctl.e_timing_close_s
+            status.publish(k)
         done = k - self.k_origin + 1
         if done % FREEZE_SAMPLES == 0:
             gc.freeze()

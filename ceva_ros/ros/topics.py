@@ -364,6 +364,11 @@ ENGINE_SIGNALS = {
     'engine_close_detector_state': (
         'engine/close_detector/state', 'close_detector_state', 'engine_hardware',
         "every valve's closing time detector (eq 15), as engine/open_detector/state"),
+    'engine_controller_status': (
+        'engine/controller/status', 'controller_status', 'engine_controller',
+        "every valve's timing controller and identifier: position K (eq 14), velocity b_hat "
+        '(eqs 6-12, N s/m; NaN before the first), effort E_timing of the opening (eq 15, s; '
+        'NaN before the first); joint <valve>/close: effort E_timing of the closing'),
 }
 
 
@@ -384,6 +389,15 @@ def engine_layout(key: str, valves) -> Layout:
                       (f'{v}.count', v, _E, '1', 'measurements so far')]
         chans += [(f'{v}.missed', f'{v}/missed', _P, '1', 'edges missed so far')
                   for v in valves]
+        return Layout((_P, _V, _E), tuple(chans))
+    if key == 'engine_controller_status':
+        chans = []
+        for v in valves:
+            chans += [(f'{v}.K', v, _P, '1', 'timing compensation factor K (eq 14)'),
+                      (f'{v}.b_hat', v, _V, 'N s/m', 'identified damping b_hat (eqs 6-12)'),
+                      (f'{v}.e_timing_open_s', v, _E, 's', 'E_timing of the opening (eq 15)')]
+        chans += [(f'{v}.e_timing_close_s', f'{v}/close', _E, 's',
+                   'E_timing of the closing (eq 15)') for v in valves]
         return Layout((_P, _V, _E), tuple(chans))
     raise KeyError(f'unknown engine signal {key!r}; known: {", ".join(ENGINE_SIGNALS)}')
 
