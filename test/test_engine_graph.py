@@ -7,6 +7,7 @@ on two); the wire encodings read back through the codec; and the servo valve's s
 hardware side whose commands stop must seat every valve.
 """
 
+import contextlib
 import json
 import math
 import os
@@ -109,9 +110,9 @@ def _overrides(values):
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
-def test_both_sides_in_one_lockstep_group_give_the_offline_engine(context, tmp_path):
-    values = dict(VALUES, lockstep=True, record_dir=str(tmp_path))
-    values['samples'] = n = build_engine(VALUES).total_samples()
+@contextlib.contextmanager
+def _lockstep_group(context, values):
+    """Yield (executor, group) of both engine nodes in one lockstep group, released."""
     ex = EventsExecutor(context=context)
     group = build_engine_group(context, parameter_overrides=_overrides(values))
     try:
@@ -119,20 +120,32 @@ def test_both_sides_in_one_lockstep_group_give_the_offline_engine(context, tmp_p
         for node in group.nodes:
             ex.add_node(node)
         group.set_start(0.0)
+        yield ex, group
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for node in group.nodes:
+            node.destroy_node()
+
+
+def _joined_report(hw, ctl, values):
+    """Return the engine report of what the two nodes ran (their records joined)."""
+    joined = build_engine(values)
+    merge_rows(joined, hw.side.rows, ctl.side.rows)
+    joined.applied = ctl.engine.applied
+    return joined.report(1)
+
+
+def test_both_sides_in_one_lockstep_group_give_the_offline_engine(context, tmp_path):
+    values = dict(VALUES, lockstep=True, record_dir=str(tmp_path))
+    values['samples'] = n = build_engine(VALUES).total_samples()
+    with _lockstep_group(context, values) as (ex, group):
         assert spin_until(ex, lambda: group.clock.done, 60.0)
         hw, ctl = group.nodes
         for node in group.nodes:
             assert node.ticks == n and node.refused_total() == 0 and not node.faults.active
         assert all(inp.local for inp in ctl.inputs.values())  # (in-process: the group's bus)
-        joined = build_engine(VALUES)
-        merge_rows(joined, hw.side.rows, ctl.side.rows)
-        joined.applied = ctl.engine.applied
-        assert _json(joined.report(1)) == _json(_offline())
+        assert _json(_joined_report(hw, ctl, VALUES)) == _json(_offline())
         assert (tmp_path / 'engine_hardware.rows.pickle').exists()
-    finally:
-        ex.shutdown(timeout_sec=1.0)
-        for node in group.nodes:
-            node.destroy_node()
 
 
 def _run(tmp_path, *argv):
@@ -222,9 +235,10 @@ def test_the_engine_in_real_time_on_one_sample_clock_gives_the_offline_cycles(tm
                 assert abs(a['opening_error_ms'] - b['opening_error_ms']) < 2.5, name
 
 
+@contextlib.contextmanager
 def _hardware_with_commander(context, values, volts, period_s=1e-3):
     """
-    Return (executor, group, hardware node, sender node, sending flag) of a real-time test.
+    Yield (executor, group, hardware node, sending flag) of a real-time test, released.
 
     The engine's hardware side alone, and a plain rclpy node that publishes
     ``engine/servo/command`` at ``volts`` for every valve while ``sending[0]``, each message
@@ -249,22 +263,26 @@ def _hardware_with_commander(context, values, volts, period_s=1e-3):
                                                                     1_000_000_000)
             pub.publish(msg)
     sender.create_timer(period_s, send)
-    return ex, group, group.nodes[0], sender, sending
+    hw = group.nodes[0]
+    try:
+        group.start()
+        ex.add_node(hw)
+        ex.add_node(sender)
+        group.set_start(0.0)
+        yield ex, group, hw, sending
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        hw.destroy_node()
+        sender.destroy_node()
 
 
 def test_a_hardware_side_whose_commands_stop_seats_every_valve(context):
     """Real time: 12 V from a plain publisher opens both valves; when it stops, both seat."""
     values = dict(VALUES, engine='1x2', cycles=200, changes='')
-    ex, group, hw, sender, sending = _hardware_with_commander(context, values, 12.0)
-
-    def last():
-        return [rows[-1][1] for rows in hw.side.rows] if hw.side.rows[0] else []
-    try:
-        group.start()
-        ex.add_node(hw)
-        ex.add_node(sender)
+    with _hardware_with_commander(context, values, 12.0) as (ex, group, hw, sending):
+        def last():
+            return [rows[-1][1] for rows in hw.side.rows] if hw.side.rows[0] else []
         clock = group.clock
-        group.set_start(0.0)
         assert clock.spin(ex, lambda: last() and min(o.lift_m for o in last()) > 6e-3,
                           timeout_s=20.0), 'the valves did not open on 12 V'
         assert 'engine_servo_command_lost' not in hw.faults.active
@@ -273,30 +291,21 @@ def test_a_hardware_side_whose_commands_stop_seats_every_valve(context):
                           all(o.seated for o in last()), timeout_s=10.0), \
             'a valve stayed open after its commands stopped'
         assert all(o.lift_m < 1e-4 for o in last())
-    finally:
-        ex.shutdown(timeout_sec=1.0)
-        hw.destroy_node()
-        sender.destroy_node()
 
 
 @pytest.mark.parametrize('lead_s', [0.0, 8e-4])
 def test_lead_runs_a_sample_ahead_once_its_inputs_are_in(context, lead_s):
     """``lead_s``: sample k runs before k Ts when the command of k - 1 is in; 0: never early."""
     values = dict(VALUES, engine='1x1', cycles=200, changes='', lead_s=lead_s)
-    ex, group, hw, sender, _ = _hardware_with_commander(context, values, 0.0, 2e-4)
-    early = []
-    run_sample = group.run_sample
+    with _hardware_with_commander(context, values, 0.0, 2e-4) as (ex, group, hw, _):
+        early = []
+        run_sample = group.run_sample
 
-    def timed(k, steady_ns):
-        early.append(k * 1_000_000 - time.time_ns())
-        run_sample(k, steady_ns)
-    group.run_sample = timed
-    try:
-        group.start()
-        ex.add_node(hw)
-        ex.add_node(sender)
+        def timed(k, steady_ns):
+            early.append(k * 1_000_000 - time.time_ns())
+            run_sample(k, steady_ns)
+        group.run_sample = timed
         clock = group.clock
-        group.set_start(0.0)
         assert clock.spin(ex, lambda: clock.ticks >= 400, timeout_s=30.0)
         early = sorted(early[100:])
         median = early[len(early) // 2]
@@ -305,24 +314,14 @@ def test_lead_runs_a_sample_ahead_once_its_inputs_are_in(context, lead_s):
             assert early[-1] <= lead_s * 1e9 + 50_000  # (never more than lead_s ahead)
         else:
             assert early[-1] <= 20_000, f'{early[-1]} ns ahead without lead_s'
-    finally:
-        ex.shutdown(timeout_sec=1.0)
-        hw.destroy_node()
-        sender.destroy_node()
 
 
 def test_a_run_time_change_applies_from_the_next_sample_or_is_refused(context):
     """``change`` on the running controller: as the offline engine with that change then."""
     n = build_engine(dict(VALUES, changes='')).total_samples()
     values = dict(VALUES, changes='', lockstep=True, samples=200)
-    ex = EventsExecutor(context=context)
-    group = build_engine_group(context, parameter_overrides=_overrides(values))
-    try:
-        group.start()
-        for node in group.nodes:
-            ex.add_node(node)
+    with _lockstep_group(context, values) as (ex, group):
         hw, ctl = group.nodes
-        group.set_start(0.0)
         assert spin_until(ex, lambda: group.clock.done, 30.0)  # (samples 0..199)
         refused = ctl.set_parameters([Parameter('change', value='deactivate 3')])[0]
         assert not refused.successful and 'cylinders 1..2' in refused.reason
@@ -334,17 +333,10 @@ def test_a_run_time_change_applies_from_the_next_sample_or_is_refused(context):
         assert spin_until(ex, lambda: group.clock.done, 60.0)
         (applied,) = ctl.engine.applied
         assert applied['time_s'] == 0.2 and applied['kind'] == 'deactivate'  # (sample 200)
-        joined = build_engine(dict(VALUES, changes=''))
-        merge_rows(joined, hw.side.rows, ctl.side.rows)
-        joined.applied = ctl.engine.applied
+        got = _joined_report(hw, ctl, dict(VALUES, changes=''))
         offline = build_engine(dict(VALUES, changes=f'deactivate 2@{applied["time_s"]!r}'))
-        got = joined.report(1)
         assert _json(got) == _json(offline.run().report(1))
         plain = build_engine(dict(VALUES, changes='')).run().report(1)
         assert len(got['valves']['cyl2_intake1']['cycles']) < \
             len(plain['valves']['cyl2_intake1']['cycles'])  # (the change did something)
         assert ctl.side.rows[0][n - 1][0] == n - 1
-    finally:
-        ex.shutdown(timeout_sec=1.0)
-        for node in group.nodes:
-            node.destroy_node()

@@ -243,7 +243,7 @@ def _engine(args, sc, settle, domain=None) -> int:
 
 def _engine_graph(args, sc, settle, domain, bench) -> int:
     """``--engine CxV --mode lockstep|realtime``: the engine nodes, ``--groups one|bench``."""
-    from ceva_ros.harness.engine import run_engine_graph
+    from ceva_ros.harness.engine import ENGINE_LAYOUTS, run_engine_graph
     changes = '; '.join(f'{kind} {text}' for kind, texts in (
         ('deactivate', args.deactivate), ('activate', args.activate),
         ('timing', args.timing)) for text in texts)
@@ -257,8 +257,7 @@ def _engine_graph(args, sc, settle, domain, bench) -> int:
     if domain is None:
         domain = 1 + os.getpid() % 100
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    procs = ' | '.join(p for p in (('engine_hardware,engine_controller',) if args.groups == 'one'
-                                   else ('engine_hardware', 'engine_controller')))
+    procs = ' | '.join(','.join(sides) for _, sides in ENGINE_LAYOUTS[args.groups])
     print(f'ceva-bench run: engine {bench.layout.spec} on the node graph, {args.mode}, '
           f'{len(bench.valves)} valves, processes: {procs}, ROS_DOMAIN_ID={domain}, discovery '
           f'{os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]}', file=sys.stderr)

@@ -108,14 +108,13 @@ class EngineSide:
         first = self._first
         self._first = False
         missing = () if first else tuple(w for w in takes if inputs.get(w) is None)
-        lost = [w for w in takes if inputs.get(w) is LOST]
         for i, steps in enumerate(self.steps):
             cur, nxt = self._cur[i], self._nxt[i]
             if not first:
                 for w in takes:
                     x = inputs.get(w)
                     if x is not None:
-                        cur[w] = LOST if w in lost else x[i]
+                        cur[w] = x if x is LOST else x[i]
             if first or missing:
                 recs = []
                 for s in steps:

@@ -41,8 +41,7 @@ from ceva_ros.core.steps import LOST
 from ceva_ros.ros import topics
 from ceva_ros.ros.base_node import CevaNode, JointOutput
 from ceva_ros.ros.runner import run_node
-from ceva_ros.ros.signals import (engine_detector_arrays, parse_engine_command,
-                                  parse_engine_detectors, parse_engine_lift)
+from ceva_ros.ros.signals import CANONICAL, engine_detector_arrays
 
 #: The parameters of an engine node (both sides take the same values).
 ENGINE_SPECS = (
@@ -87,14 +86,6 @@ PROGRESS_SAMPLES = 500
 #: thousands of samples of a 60 s real-time run (docs/benchmarks.md).
 FREEZE_SAMPLES = 20
 
-#: Each engine signal's decoder.
-PARSERS = {
-    'servo_command': parse_engine_command,
-    'laser_lift': parse_engine_lift,
-    'open_detector_state': parse_engine_detectors,
-    'close_detector_state': parse_engine_detectors,
-}
-
 #: What the consumers of each crossing wire do while it is lost.
 SAFE_STATES = {
     'servo_command': "every valve's servo valve de-energised (0 V), the valves closing",
@@ -104,19 +95,19 @@ SAFE_STATES = {
 }
 
 
-def parse_changes(text: str) -> list:
-    """``'deactivate 3@2.0; timing intake=340:600@1'`` -> the engine's changes (EngineError)."""
+def parse_change_item(item: str):
+    """``'deactivate 3@2.0'`` / ``'timing intake=340:600@1'`` -> one change (EngineError)."""
     from ceva_ros.core.engine import EngineError
     from ceva_ros.core.engine_bench import parse_change
-    out = []
-    for item in (x.strip() for x in str(text).split(';')):
-        if not item:
-            continue
-        kind, _, rest = item.partition(' ')
-        if kind not in ('deactivate', 'activate', 'timing'):
-            raise EngineError(f'changes {item!r}: begin with deactivate, activate or timing')
-        out.append(parse_change(kind, rest.strip()))
-    return out
+    kind, _, rest = item.strip().partition(' ')
+    if kind not in ('deactivate', 'activate', 'timing'):
+        raise EngineError(f'changes {item!r}: begin with deactivate, activate or timing')
+    return parse_change(kind, rest.strip())
+
+
+def parse_changes(text: str) -> list:
+    """``'deactivate 3@2.0; timing intake=340:600@1'`` -> the engine's changes (EngineError)."""
+    return [parse_change_item(x) for x in str(text).split(';') if x.strip()]
 
 
 def build_engine(values: Dict[str, Any], sample_time_s: float = 1e-3):
@@ -144,7 +135,6 @@ class EngineSideNode(CevaNode):
     def __init__(self, side: str = 'engine_hardware', node_name: str = '', **kwargs):
         if side not in SIDES:
             raise ValueError(f'side={side!r} not allowed: one of {", ".join(SIDES)}')
-        self.block = side
         super().__init__(node_name or side, node_specs=ENGINE_SPECS, block=side,
                          settable=('change',), **kwargs)
         from ceva_ros.core.engine import EngineError
@@ -157,15 +147,15 @@ class EngineSideNode(CevaNode):
         self.valves: List[str] = list(self.side.names)
         topics.engine_topics(self.valves)
         for w in self.side.takes:
-            self.add_input(f'engine_{w}', PARSERS[w], None, safe_state=SAFE_STATES[w],
-                           fault=f'engine_{w}_lost')
+            key = f'engine_{w}'  # (decoded as its canonical decoder: bus values taken as is)
+            self.add_input(key, CANONICAL[key], None, safe_state=SAFE_STATES[w],
+                           fault=f'{key}_lost')
         self._takes = tuple((w, self.inputs[f'engine_{w}']) for w in self.side.takes)
         self.outs = {w: JointOutput(self, f'engine_{w}') for w in self.side.gives}
         #: the controller side's status of every valve (K, b_hat, E_timing; for users)
         self.status_out = JointOutput(self, 'engine_controller_status') \
             if 'timing_controller' in self.side.blocks else None
         self._values: Dict[str, Any] = {}
-        self._written = False
         #: the floor's outputs (each given wire's first sample, published again and again)
         self._floor = self.side.step(0, dict.fromkeys(self.side.takes)) \
             if self.params['floor'] else None
@@ -235,17 +225,12 @@ class EngineSideNode(CevaNode):
         if name != 'change' or not str(value).strip():
             return
         from ceva_ros.core.engine import EngineError
-        from ceva_ros.core.engine_bench import parse_change
         if self.side is None or 'ecu_timing_generator' not in self.side.blocks:
             raise ValueError(f'parameter change={value!r}: the engine_controller changes the '
                              'engine (its timing generator), not this node')
-        kind, _, rest = str(value).strip().partition(' ')
-        if kind not in ('deactivate', 'activate', 'timing'):
-            raise ValueError(f'parameter change={value!r}: begin with deactivate, activate or '
-                             'timing')
         t = 0.0 if self.k is None else (self.k + 1 - self.k_origin) * self.Ts
         try:
-            change = parse_change(kind, f'{rest.strip()}@{t!r}')
+            change = parse_change_item(f'{str(value).strip()}@{t!r}')
             self.side.apply_now(change)  # (all or nothing: a refused one changes nothing)
         except EngineError as exc:
             raise ValueError(f'parameter change={value!r} refused: {exc}') from None
