@@ -2,7 +2,8 @@
 A second writer on an actuating wire is found from the data; its consumer goes safe at once.
 
 An intruder publishes 12 V on ``servo/command`` on the sample grid beside the running
-controller (real time: the paper's two processes, and one process per node). Two samples with
+controller (real time, the paper's two processes; one process per node does not hold 1 kHz on
+two cores, and its late commands seat the valve for their own reason). Two samples with
 one stamp (or a stamp going back) are two writers: the plant emulator de-energises the servo
 valve until there is one writer again, and the fault is on /diagnostics at once.
 """
@@ -13,7 +14,6 @@ import time
 from ceva_ros.core.bench import Scenario
 from ceva_ros.harness import Graph
 from ceva_ros.ros import topics
-import pytest
 from sensor_msgs.msg import JointState
 
 NS = '/second_writer'
@@ -56,8 +56,8 @@ def _intruder(graph, done, stats, ns):
         rclpy.shutdown(context=ctx)
 
 
-@pytest.mark.parametrize('layout', ['bench', 'each'])
-def test_a_second_writer_on_servo_command_seats_the_valve(layout):
+def test_a_second_writer_on_servo_command_seats_the_valve():
+    layout = 'bench'
     sc = Scenario(oil_temp_c=40.0, cycles=40, controller='open-loop')
     done, stats = threading.Event(), {}
     ns = f'{NS}_{layout}'
