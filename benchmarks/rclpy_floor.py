@@ -324,7 +324,7 @@ def context_switches(pid='self'):
 class FloorInput:
     """A cross-process input of one node: its subscription, newest sample, late count."""
 
-    def __init__(self, node, key, qos, recording):
+    def __init__(self, node, key, qos, recording, topic=None):
         from sensor_msgs.msg import JointState
         self.key = key
         self.node_name = node.get_name()
@@ -334,8 +334,8 @@ class FloorInput:
         self.arrivals = []
         self.recording = recording  # a one-element list: record arrivals when true
         self.on_arrival = None
-        self.sub = node.create_subscription(JointState, topic_name(key), self.on_msg, qos,
-                                            raw=True)
+        self.sub = node.create_subscription(JointState, topic or topic_name(key), self.on_msg,
+                                            qos, raw=True)
         self._take = self.sub.handle.take_message
         self._args = (self.sub.msg_type, self.sub.raw)
 
@@ -360,6 +360,37 @@ class FloorInput:
             self.on_msg(got[0])
 
 
+class FloorCable(FloorInput):
+    """A cable taken in one process: each message is an arrival of every input it feeds."""
+
+    def __init__(self, node, name, qos, recording):
+        super().__init__(node, name, qos, [False], topic=name)
+        self.fed = []
+
+    def on_msg(self, data):
+        """Take one cable message: an arrival of each of its inputs."""
+        for inp in self.fed:
+            inp.on_msg(data)
+
+
+class _Fed(FloorInput):
+    """A cross-process input taken from a cable (no subscription of its own)."""
+
+    def __init__(self, node, key, recording):  # pylint: disable=super-init-not-called
+        self.key = key
+        self.node_name = node.get_name()
+        self.newest = -1
+        self.late = 0
+        self.taken = 0
+        self.arrivals = []
+        self.recording = recording
+        self.on_arrival = None
+        self.sub = None
+
+    def poll(self):
+        """Nothing of its own to take (its cable polls)."""
+
+
 class FloorGroup:
     """
     One process group of the floor: its nodes, the wires it publishes, its inputs.
@@ -370,7 +401,8 @@ class FloorGroup:
     cross-process input also subscribes to a consumer's output to pace itself.
     """
 
-    def __init__(self, context, layout, index, lockstep):
+    def __init__(self, context, layout, index, lockstep, cable=True):
+        from ceva_ros.core.topology import cable_name, cable_wires
         from ceva_ros.ros import topics
         from rclpy.node import Node
         self.layout = layout
@@ -380,22 +412,43 @@ class FloorGroup:
         self.recording = [False]
         self.nodes = {n: Node(n, context=context, namespace=NAMESPACE) for n in self.members}
         self.subscribers = self._subscriptions(where, lockstep)  # key -> subscriptions outside
+        # the runtime's cables (ceva_ros.ros.cable): a group's wires to the others in one
+        # message per sample, when it sends two or more
+        on_cable = {k: g for g in layout for k in cable_wires(layout, tuple(g))} if cable else {}
         from sensor_msgs.msg import JointState
         self.publishers = []
         self.expected = []
+        mine = cable_wires(layout, self.members) if cable else ()
+        if mine:
+            pub = self.nodes[self.members[0]].create_publisher(
+                JointState, cable_name(self.members), topics.SIGNAL_PUB_QOS)
+            self.publishers.append(pub)
+            self.expected.append(len({where[c] for k in mine for c in wires()[k][1]
+                                      if where.get(c, index) != index}))
         for n in self.members:
             for key in topology()[n][0]:
                 want = self.subscribers.get(key, 0)
-                if want:
+                if want and key not in mine:
                     pub = self.nodes[n].create_publisher(JointState, topic_name(key),
                                                          topics.SIGNAL_PUB_QOS)
                     self.publishers.append(pub)
                     self.expected.append(want)
         self.inputs = []
+        self.cables = {}
         for n in self.members:
             for key in topology()[n][1]:
-                if wires()[key][0] not in self.members:
-                    self.inputs.append(FloorInput(self.nodes[n], key, sub_qos, self.recording))
+                if wires()[key][0] in self.members:
+                    continue
+                if key in on_cable:
+                    name = cable_name(tuple(on_cable[key]))
+                    if name not in self.cables:
+                        self.cables[name] = FloorCable(self.nodes[self.members[0]], name,
+                                                       sub_qos, self.recording)
+                    inp = _Fed(self.nodes[n], key, self.recording)
+                    self.cables[name].fed.append(inp)
+                else:
+                    inp = FloorInput(self.nodes[n], key, sub_qos, self.recording)
+                self.inputs.append(inp)
         self.pace = []
         if lockstep and not self.inputs:
             for key in self._pace_keys(self.members):
@@ -436,7 +489,9 @@ class FloorGroup:
         for pub, want in zip(self.publishers, self.expected):
             if pub.get_subscription_count() < want:
                 return False
-        return all(i.sub.get_publisher_count() >= 1 for i in self.inputs + self.pace)
+        subs = [i for i in self.inputs + self.pace if i.sub is not None]
+        subs += list(self.cables.values())
+        return all(i.sub.get_publisher_count() >= 1 for i in subs)
 
     def poll(self):
         """Take what waits on every cross-process subscription."""
@@ -444,6 +499,8 @@ class FloorGroup:
             i.poll()
         for i in self.pace:
             i.poll()
+        for c in self.cables.values():
+            c.poll()
 
     def publish(self, k, buf):
         """Publish sample ``k`` (stamped with the send time) on every published wire."""
@@ -478,7 +535,7 @@ def group_child(args):
     index = args.group_child
     lockstep = bool(args.lockstep)
     rclpy, context, executor = start_rclpy()
-    group = FloorGroup(context, layout, index, lockstep)
+    group = FloorGroup(context, layout, index, lockstep, cable=not args.no_cable)
     for node in group.nodes.values():
         executor.add_node(node)
     matched = _wait_matched(group, 60.0)
@@ -697,6 +754,8 @@ def _child_cmd(args, layout, i):
            '--label', args.label]
     if args.lockstep:
         cmd += ['--lockstep', str(args.lockstep)]
+    if args.no_cable:
+        cmd.append('--no-cable')
     return cmd
 
 
@@ -896,6 +955,9 @@ def main(argv=None) -> int:
                    help='lockstep floor of --groups (default each): run N samples')
     p.add_argument('--window', type=int, default=8,
                    help='lockstep: how far a group without cross-process inputs may lead')
+    p.add_argument('--no-cable', action='store_true',
+                   help="every wire on its own topic (default: the runtime's cables, one "
+                        'message per sample for a group that sends two or more wires)')
     p.add_argument('--label', default=None, help='name of the run in the output')
     p.add_argument('--json', action='store_true', help='print the result as JSON (last line)')
     p.add_argument('--group-child', type=int, default=None, help=argparse.SUPPRESS)
@@ -923,7 +985,8 @@ def main(argv=None) -> int:
            f'{os.cpu_count()} cores')
     if args.lockstep:
         print(f'settings: lockstep floor, groups {layout_text(layout)}, {args.lockstep} '
-              f'samples, window {args.window}, payload {PAYLOAD_SIZE} B, {env}')
+              f'samples, window {args.window}, payload {PAYLOAD_SIZE} B, '
+              f'{"no cables" if args.no_cable else "cables as the runtime"}, {env}')
         r = run_groups_lockstep(args, layout)
         print(f'\n== lockstep floor, {r["label"]}: {r["completed"]} of {r["samples"]} samples '
               f'in {r["wall_s"]:.2f} s: {r["samples_per_s"]:.0f} samples per second')
@@ -935,7 +998,8 @@ def main(argv=None) -> int:
         print(f'settings: real-time floor, groups {layout_text(layout)}, {args.duration:g} s '
               f'per group, one spin-waiting 1 kHz loop per process (margin {args.margin_us:g} '
               f'us, catch-up {args.catch_up}), work {args.work_us:g} us per sample, payload '
-              f'{PAYLOAD_SIZE} B, {env}')
+              f'{PAYLOAD_SIZE} B, {"no cables" if args.no_cable else "cables as the runtime"}, '
+              f'{env}')
         r = run_groups_realtime(args, layout)
         print_realtime(r)
     else:

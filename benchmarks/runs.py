@@ -9,7 +9,10 @@ in one run with what bounds it:
   (``--mode offline``, the same blocks without ROS), the platform's floor (raw rclpy, the same
   topology doing no work: ``benchmarks/rclpy_floor.py --lockstep``) and the old figure of a
   light DDS observer in the harness (``benchmarks/graph.py``'s way: ``Graph(watch=
-  ('servo_command',))``). Every layout's cycles must be identical to offline.
+  ('servo_command',))``), and the same command with every wire on its own topic (no cables:
+  ``-p '*.cable_layout='``). Every layout's cycles must be identical to offline. The floors
+  carry the runtime's messages (its cables: one message per sample for a group that sends two
+  or more wires to the others).
 * **Real time** (``ceva-bench run --mode realtime --groups bench --report R``, ``--duration``
   seconds of cycles): skipped samples, the share of late cross-process samples beside a raw
   two-process floor of the same run (``rclpy_floor.py --groups bench --work-us 150``), K and
@@ -81,16 +84,21 @@ def cmdline(pid: int) -> str:
         return ''
 
 
+#: ``ceva-bench run`` arguments of a run with every wire on its own topic (no cables)
+NO_CABLES = ('-p', '*.cable_layout=')
+
+
 def scenario_args(a) -> list:
     return ['--oil-temp', str(a.oil_temp), '--rpm', str(a.rpm), '--controller', a.controller]
 
 
-def user_run(mode: str, layout: str, cycles: int, a, watch_cpu: bool = False) -> dict:
+def user_run(mode: str, layout: str, cycles: int, a, watch_cpu: bool = False,
+             extra=()) -> dict:
     """Run ``ceva-bench run`` as a user does; return its report, wall time, group CPU."""
     with tempfile.TemporaryDirectory() as tmp:
         report = os.path.join(tmp, 'report.json')
         cmd = [BIN, 'run', '--mode', mode, '--cycles', str(cycles), *scenario_args(a),
-               '--report', report]
+               '--report', report, *extra]
         if mode != 'offline':
             cmd += ['--groups', layout]
         t0 = time.monotonic()
@@ -155,8 +163,8 @@ def lockstep_table(a, out) -> list:
     out['offline'] = {'samples_per_s': off_rate, 'wall_s': off['wall_s']}
     print(f'offline loop: {off_rate:,.0f} samples/s ({off["wall_s"]:.1f} s end to end)')
     print(f'{"layout":8s} {"run samples/s":>14} {"start s":>8} {"end to end s":>13} '
-          f'{"floor /s":>10} {"light obs /s":>13} {"% offline":>10} {"goal":>7} {"cycles":>8}'
-          '  verdict')
+          f'{"floor /s":>10} {"light obs /s":>13} {"no cables /s":>13} {"% offline":>10} '
+          f'{"goal":>7} {"cycles":>8}  verdict')
     rows = []
     for layout in a.layouts:
         r = user_run('lockstep', layout, a.cycles, a)
@@ -164,17 +172,21 @@ def lockstep_table(a, out) -> list:
         fl = floor(['--lockstep', str(a.floor_samples), '--groups', layout], f'{layout} floor',
                    300.0)['samples_per_s']
         light = light_observer(layout, a.cycles, a) if not a.skip_light else math.nan
+        plain = math.nan  # (the same command with every wire on its own topic)
+        if layout != 'one' and not a.skip_no_cable:
+            plain = user_run('lockstep', layout, a.cycles, a, extra=NO_CABLES)[
+                'report']['summary']['samples_per_s']
         ident = same(r['report']['cycles'], off['report']['cycles'])
         goal = LOCKSTEP_GOAL.get(layout)
         ok = ident and (goal is None or rate >= goal) and \
             (layout != 'one' or rate >= 0.4 * off_rate)
         out.setdefault('lockstep', {})[layout] = {
             'samples_per_s': rate, 'wall_s': r['wall_s'], 'ready_s': r['ready_s'],
-            'floor': fl, 'light': light, 'identical': ident}
+            'floor': fl, 'light': light, 'no_cables': plain, 'identical': ident}
         if layout == 'one':
             rows.append(('start before sample 0, one', r['ready_s'] <= 2.0))
         print(f'{layout:8s} {rate:14,.0f} {r["ready_s"]:8.1f} {r["wall_s"]:13.1f} {fl:10,.0f} '
-              f'{light:13,.0f} '
+              f'{light:13,.0f} {plain:13,.0f} '
               f'{100 * rate / off_rate:9.0f}% {goal or "-":>7} '
               f'{"same" if ident else "DIFFER":>8}  {"PASS" if ok else "FAIL"}')
         rows.append((f'lockstep {layout}', ok))
@@ -212,6 +224,13 @@ def realtime_table(a, out) -> list:
               for c, d in zip(rep['cycles'][settle:], ls['report']['cycles'][settle:])]
     share_within = sum(within) / len(within) if within else 0.0
     bare = bare_cpu(a, cycles)
+    if not a.skip_no_cable:  # (the same run with every wire on its own topic)
+        pl = user_run('realtime', 'bench', cycles, a, extra=NO_CABLES)['report']
+        out['realtime_no_cables'] = {
+            'skipped': pl['summary']['skipped_samples'],
+            'late_share': pl['summary']['late_samples'] / max(_cross_taken(pl), 1)}
+        print(f'without cables         {out["realtime_no_cables"]["skipped"]} skipped, '
+              f'{100 * out["realtime_no_cables"]["late_share"]:.3f} % late')
     print(f'skipped samples        {s["skipped_samples"]} (goal 0)')
     print(f'late cross-process     {100 * late_share:.3f} % (floor {100 * fl["late_share"]:.3f} '
           '%, goal <= floor + 0.2 points)')
@@ -291,6 +310,8 @@ def main(argv=None) -> int:
     p.add_argument('--skip-lockstep', action='store_true')
     p.add_argument('--skip-light', action='store_true', help='no light-observer column')
     p.add_argument('--skip-make', action='store_true')
+    p.add_argument('--skip-no-cable', action='store_true',
+                   help='no column of the layouts run without cables (cable_layout empty)')
     p.add_argument('--json', action='store_true')
     a = p.parse_args(argv)
     a.layouts = [x for x in a.layouts.split(',') if x]

@@ -24,6 +24,8 @@
     input_wait_s: 0.0
     # group, real time: run sample k up to this long before k * Ts as soon as every cross-process input of k - 1 has arrived (sample k of a block depends only on its inputs of k - 1: the same values, computed ahead; its stamp stays k * Ts); 0: every sample at k * Ts [s], [0, 0.0009] s, read-only
     lead_s: 0.0008
+    # group: the layout of the graph's process groups (a preset such as bench, or groups separated by ":" of blocks separated by ","); a group that sends two or more wires to the others sends them as one message per sample on its cable _cable/<its first block> and takes theirs from theirs (every group of the graph must give the same one); empty: no cables, every wire on its own topic [1], any text, read-only
+    cable_layout: ''
     # real time: an input not refreshed for this long (wall time, and as many of the node's own ticks) is stale [s], (0, 10] s
     input_timeout_s: 0.02
     # a message stamped ahead of the receiver's clock by more than this is refused [s], [0, 10] s

@@ -63,6 +63,14 @@ def test_lockstep_across_processes_equals_offline_bench(layout):
     assert report['summary']['late_samples'] == 0
     assert all(t['inputs_refused'] == 0 for t in report['timing'].values()), report['timing']
     assert {t['group'] for t in report['timing'].values()} == {','.join(g) for g in groups}
+    # the hardware's wires to the MicroAutoBox travel on its cable, the others on their topics
+    via = {name.rsplit('/', 1)[1]: t['via_by_input'] for name, t in report['timing'].items()}
+    if layout == 'bench':
+        cable = '_cable/plant_emulator'
+        assert via['timing_controller'] == {'laser/lift': cable, 'open_detector/state': cable,
+                                            'close_detector/state': cable}
+        assert via['damping_identifier'] == {'laser/lift': cable}
+        assert via['plant_emulator'] == {}  # (servo/command alone: its own topic)
 
 
 def test_cold_start_ramp_through_the_graph_equals_offline_bench():

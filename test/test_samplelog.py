@@ -132,12 +132,16 @@ def test_lockstep_bench_records_itself_and_its_bag_holds_every_sample(tmp_path):
     sc = Scenario(oil_temp_c=-3.0, cycles=3, controller='paper-sensorless')
     bag = tmp_path / 'bag'
     with Graph(sc, 'lockstep', 'bench', namespace='/selfrec') as g:
-        # nothing but the consuming group listens to a wire: no reader of the harness's own
+        # nothing but the consuming group listens to a wire: no reader of the harness's own;
+        # the hardware's three wires to the MicroAutoBox travel on its cable
         ns = '/selfrec'
+        on_cable = {'laser_lift', 'open_detector_state', 'close_detector_state'}
         for key, wire in WIRES.items():
             cross = {g.group_of(c) for c in wire.consumers} - {g.group_of(wire.producer)}
             name = f'{ns}/{topics.topic(key).name}'
-            assert g.collector.count_subscribers(name) == len(cross), name
+            want = 0 if key in on_cable else len(cross)
+            assert g.collector.count_subscribers(name) == want, name
+        assert g.collector.count_subscribers(f'{ns}/_cable/plant_emulator') == 1
         g.run()
         cycles = g.cycles()
         counts = g.write_bag(str(bag))

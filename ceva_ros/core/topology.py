@@ -68,3 +68,67 @@ ENGINE_WIRES: Dict[str, Wire] = {w.key: w for w in (
 def wire(key: str):
     """Return the wire of topic-map key ``key`` (a valve's or the engine's; None: no wire)."""
     return WIRES.get(key) or ENGINE_WIRES.get(key)
+
+
+#: A process group that sends at least this many wires to the other groups of its layout
+#: sends them on one cable (one message per sample; :mod:`ceva_ros.ros.cable`).
+CABLE_MIN_WIRES = 2
+
+
+def _all_wires() -> Tuple[Wire, ...]:
+    return tuple(WIRES.values()) + tuple(ENGINE_WIRES.values())
+
+
+def parse_groups(text: str) -> Tuple[Tuple[str, ...], ...]:
+    """
+    ``a,b:c,d`` -> the groups of blocks of a layout (ValueError naming a bad or repeated block).
+
+    Blocks are those of :data:`BLOCKS` or :data:`ENGINE_BLOCKS`; a layout may leave some out
+    (blocks of other processes, a user's own node).
+    """
+    known = BLOCKS + ENGINE_BLOCKS
+    groups = tuple(tuple(b.strip() for b in part.split(',') if b.strip())
+                   for part in text.split(':'))
+    seen = [b for g in groups for b in g]
+    if not seen or any(not g for g in groups):
+        raise ValueError(f'layout {text!r}: give groups of blocks, e.g. '
+                         'plant_emulator,open_detector,close_detector:damping_identifier,'
+                         'timing_controller,ecu_timing_generator')
+    for b in seen:
+        if b not in known:
+            raise ValueError(f'layout {text!r}: unknown block {b!r}; known: {", ".join(known)}')
+    dup = sorted({b for b in seen if seen.count(b) > 1})
+    if dup:
+        raise ValueError(f'layout {text!r}: block {dup[0]!r} is in two groups')
+    return groups
+
+
+def cable_wires(groups: Tuple[Tuple[str, ...], ...], group: Tuple[str, ...]) -> Tuple[str, ...]:
+    """
+    Return the wires ``group`` sends on its cable in the layout ``groups`` (empty: no cable).
+
+    Those it produces that a block of another group of the layout consumes, in topology order,
+    when there are at least :data:`CABLE_MIN_WIRES` of them (one wire gains nothing from a
+    cable). A consumer in no group (a user's node of its own) takes the wire's own topic.
+    """
+    members = set(group)
+    others = {b for g in groups for b in g} - members
+    keys = tuple(w.key for w in _all_wires()
+                 if w.producer in members and any(c in others for c in w.consumers))
+    return keys if len(keys) >= CABLE_MIN_WIRES else ()
+
+
+def cable_of(groups: Tuple[Tuple[str, ...], ...], key: str):
+    """Return the group whose cable carries wire ``key`` in the layout ``groups`` (or None)."""
+    w = wire(key)
+    if w is None:
+        return None
+    for g in groups:
+        if w.producer in g:
+            return g if key in cable_wires(groups, g) else None
+    return None
+
+
+def cable_name(group: Tuple[str, ...]) -> str:
+    """Return the topic (relative) of a group's cable: ``_cable/<its first block>``."""
+    return f'_cable/{group[0]}'

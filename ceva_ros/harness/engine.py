@@ -70,6 +70,9 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
                       start_at_s=-1.0)
     if record is not None:
         run_values['sample_log_dir'] = records
+    if len(ENGINE_LAYOUTS[groups]) > 1:  # (the hardware's three wires: one message a sample)
+        run_values.setdefault('cable_layout', ':'.join(
+            ','.join(sides) for _, sides in ENGINE_LAYOUTS[groups]))
     nodes = [n for _, sides in ENGINE_LAYOUTS[groups] for n in sides]
     run_yaml = procs.write_params(namespace, {n: run_values for n in nodes})
     wall0 = time.monotonic()

@@ -14,11 +14,12 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
 from ceva_ros.core.bench import reference_for, Scenario
 from ceva_ros.core.ecu import EcuConfig
+from ceva_ros.core.topology import cable_name, cable_of, cable_wires, parse_groups
 from ceva_ros.core.wiring import inputs_of, scenario_parameters, WIRES
 from ceva_ros.harness import report as _report
 from ceva_ros.harness.collect import make_collector, WATCHED
 from ceva_ros.harness.launch import clean_shared_memory, fqn, Processes, release
-from ceva_ros.nodes.registry import group_name, parse_layout
+from ceva_ros.nodes.registry import group_name, parse_layout, PRESETS
 from ceva_ros.ros import topics
 from ceva_ros.ros.environment import apply_defaults
 
@@ -104,6 +105,8 @@ class Graph:
             self.layout_name = ':'.join(','.join(g) for g in self.layout)
         #: a layout of one group runs in this process (its nodes on this process's executor)
         self.in_process = len(self.layout) == 1
+        #: the layout the groups' cables follow (``cable_layout``; () without cables)
+        self.cables: tuple = ()
         self.replace = dict(replace or {})
         self.prefixes = dict(prefixes or {})
         if self.replace and not self.in_process:
@@ -276,6 +279,10 @@ class Graph:
         values = {}
         common = dict(self.params['*'])
         common.setdefault('samples', int(n))  # params '*' samples=0: run until stopped
+        if len(groups) > 1:  # (the groups' cables: one message per sample between them)
+            common.setdefault('cable_layout', ':'.join(','.join(g) for g in groups))
+        text = str(common.get('cable_layout', '') or '')
+        self.cables = (PRESETS.get(text) or parse_groups(text)) if text else ()
         for g in groups:
             for name in g:
                 values[name] = common | self.params.get(name, {})
@@ -361,8 +368,9 @@ class Graph:
         """
         ns = self.namespace.rstrip('/')
         out = []
-        for key, wire in WIRES.items():
-            name = f'{ns}/{topics.topic(key).name}'
+        cables = [cable_name(g) for g in self.cables if cable_wires(self.cables, g)]
+        for rel in [topics.topic(key).name for key in WIRES] + cables:
+            name = f'{ns}/{rel}'
             n = self.collector.count_publishers(name)
             if n > 1:
                 out.append(f'{name} has {n} publishers')
@@ -485,17 +493,23 @@ class Graph:
     def _expected_subscribers(self) -> Dict[str, int]:
         """DDS subscribers every 1 kHz signal must have before the release."""
         where = {n: i for i, g in enumerate(self.layout) for n in g}
-        out = {}
+        out: Dict[str, int] = {}
+        on_cables: Dict[str, set] = {}
         for key, wire in WIRES.items():
             t = topics.topic(key)
             if wire.producer not in where:
                 continue  # an external producer: its subscribers are ours, counted below
             own = where[wire.producer]
             # one subscription per consuming process (its inputs of a topic share it)
-            cross = len({where[c] for c in wire.consumers
-                         if c in where and where[c] != own and key in self._takes(c)})
+            cross = {where[c] for c in wire.consumers
+                     if c in where and where[c] != own and key in self._takes(c)}
+            cable = cable_of(self.cables, key) if self.cables else None
+            if cable is not None:  # (those processes take it from the producer's cable)
+                on_cables.setdefault(cable_name(cable), set()).update(cross)
+                cross = set()
             via_dds = key in self.watch and key not in self._local_keys()
-            out[t.name] = cross + int(via_dds)
+            out[t.name] = len(cross) + int(via_dds)
+        out.update({name: len(procs) for name, procs in on_cables.items()})
         return out
 
     def release_groups(self) -> None:

@@ -179,6 +179,9 @@ def timing(diag: Dict[str, List[Dict[str, str]]]) -> Dict[str, Dict[str, Any]]:
             'latency_p99_ms_by_input': {key[len('latency_p99_ms_run '):]: float(v)
                                         for key, v in last.items()
                                         if key.startswith('latency_p99_ms_run ')},
+            # the cross-process inputs taken from another group's cable (ros/cable.py)
+            'via_by_input': {key[len('via '):]: v for key, v in last.items()
+                             if key.startswith('via ')},
             'period_dev_p99_ms': max(p99[1:] or p99),
             'inputs_refused': int(last.get('inputs_refused', 0)),
             'faults': last.get('faults', ''),

@@ -17,7 +17,7 @@ import importlib
 import sys
 from typing import Any, Callable, Dict, Iterable, Optional
 
-from ceva_ros.nodes.registry import GROUP_EXECUTABLES, NODES, parse_nodes
+from ceva_ros.nodes.registry import GROUP_EXECUTABLES, NODES, parse_nodes, PRESETS
 from ceva_ros.ros.group import ProcessGroup
 from ceva_ros.ros.runner import run_node
 
@@ -45,7 +45,7 @@ def build_group(context, names: Iterable[str], namespace: Optional[str] = None,
     names = tuple(names)
     params = params or {}
     replace = replace or {}
-    group = ProcessGroup(names)
+    group = ProcessGroup(names, presets=PRESETS)
     try:
         for name in names:
             values = dict(params.get('*', {}))

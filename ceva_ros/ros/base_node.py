@@ -82,6 +82,12 @@ BASE_SPECS = (
               'a block depends only on its inputs of k - 1: the same values, computed ahead; '
               'its stamp stays k * Ts); 0: every sample at k * Ts', low=0.0, high=9e-4,
               read_only=True),
+    ParamSpec('cable_layout', '', '1', "group: the layout of the graph's process groups (a "
+              'preset such as bench, or groups separated by ":" of blocks separated by ","); '
+              'a group that sends two or more wires to the others sends them as one message '
+              'per sample on its cable _cable/<its first block> and takes theirs from theirs '
+              '(every group of the graph must give the same one); empty: no cables, every '
+              'wire on its own topic', read_only=True),
     ParamSpec('input_timeout_s', 0.02, 's', 'real time: an input not refreshed for this long '
               "(wall time, and as many of the node's own ticks) is stale", low=0.0, high=10.0,
               low_exclusive=True),
@@ -494,7 +500,9 @@ class CevaNode(Node):
             fault_events=self.faults.events, warnings=tuple(sorted(self.warnings.items())),
             tick_errors=self.tick_errors, inputs=inputs,
             published=tuple((out.topic.name, out.published) for out in self.outputs.values()
-                            if getattr(out, 'published', None) is not None),
+                            if getattr(out, 'published', None) is not None) + (
+                ((group.cable_out.topic.name, group.cable_out.sent),)
+                if group.cable_out is not None and group.host is self else ()),
             lockstep_next_sample=nxt, lockstep_waiting_for=waiting,
             extra=tuple(self.extra_diagnostics()))
 

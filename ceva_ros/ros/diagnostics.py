@@ -114,6 +114,8 @@ class InputSnapshot:
     latency_window_ns: Tuple[int, ...]
     fresh: Optional[bool]
     stale_events: int
+    #: the cable the input is taken from (:mod:`ceva_ros.ros.cable`; empty: its own topic)
+    via: str = ''
 
 
 @dataclass(frozen=True)
@@ -205,6 +207,8 @@ def status_fields(snap: NodeSnapshot) -> Tuple[int, str, str, str, List[Tuple[st
         for reason, n in inp.refused:
             values.append((f'refused {inp.topic}: {reason}', str(n)))
         if not inp.local:
+            if inp.via:
+                values.append((f'via {inp.topic}', inp.via))
             values.append((f'late {inp.topic}', str(inp.late)))
             values.append((f'held_age_max {inp.topic}', str(inp.held_age_max)))
             values.append((f'latency_p99_ms_run {inp.topic}', f'{inp.latency_p99_run_ms:.3f}'))

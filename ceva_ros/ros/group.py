@@ -14,14 +14,15 @@ input knows whether its producer is in-process (bus) or not (DDS): a block that 
 stands for (a user's own node in another process) is reached through DDS.
 """
 
-from typing import Iterable, List, Optional
+from typing import Dict, Iterable, List, Optional, Tuple
 
-from ceva_ros.core.topology import outputs_of, wire, WIRES
+from ceva_ros.core.topology import (cable_name, cable_of, cable_wires, outputs_of,
+                                    parse_groups, wire, WIRES)
 
 #: The parameters of the process group (every member must agree).
 GROUP_PARAMS = ('Ts', 'lockstep', 'start_sample', 'samples', 'lockstep_window',
                 'publish_clock', 'spin_margin_s', 'max_catch_up_samples', 'input_wait_s',
-                'lead_s')
+                'lead_s', 'cable_layout')
 
 
 class ProcessGroup:
@@ -30,10 +31,12 @@ class ProcessGroup:
 
     ``members``: the block names the group's nodes stand for (decides bus or DDS per input).
     ``private``: a group of one made by a node built without a group (it starts itself).
+    ``presets``: layout name -> groups of blocks, for the ``cable_layout`` parameter.
     Build the nodes with ``group=``, then call :meth:`start`.
     """
 
-    def __init__(self, members: Iterable[str] = (), private: bool = False):
+    def __init__(self, members: Iterable[str] = (), private: bool = False,
+                 presets: Optional[Dict[str, Tuple[Tuple[str, ...], ...]]] = None):
         from ceva_ros.ros.bus import LocalBus
         self.members = frozenset(members)
         self.private = private
@@ -51,6 +54,13 @@ class ProcessGroup:
         #: ``(output, its linked inputs)``: in-process wires handed over by value (:meth:`relink`)
         self.links: tuple = ()
         self._track_links = False
+        self.presets = dict(presets or {})
+        #: the layout's groups and this one's (``cable_layout``; () without cables)
+        self._plan: Optional[tuple] = None
+        #: this group's cable (:class:`ceva_ros.ros.cable.CableOut`; None: none)
+        self.cable_out = None
+        #: the other groups' cables taken here, by topic name
+        self.cables_in: dict = {}
 
     # -- building -------------------------------------------------------------------------------
     def produces(self, key: str) -> bool:
@@ -64,18 +74,95 @@ class ProcessGroup:
             raise ValueError(f'node {node.fqn} twice in one process group')
         self.nodes.append(node)
 
-    def dds_subscribe(self, node, topic, resolved: str, raw: bool, handler):
+    def cable_plan(self, node) -> tuple:
+        """
+        Return ``(layout groups, this group)`` of the ``cable_layout`` parameter, () for none.
+
+        ``node``: the member asking (its parameters give the layout; every member must agree).
+        A process whose nodes are in no group of the layout (a user's node of its own) is
+        outside it: this group is ``()``, it has no cable and takes the wires' own topics.
+        Raises ValueError naming the parameter when the layout is bad or splits this process.
+        """
+        if self._plan is None:
+            text = str(node.params.get('cable_layout', '') or '').strip()
+            if not text:
+                self._plan = ()
+                return self._plan
+            try:
+                groups = self.presets.get(text) or parse_groups(text)
+            except ValueError as exc:
+                raise ValueError(f'parameter cable_layout: {exc}') from None
+            own = [g for g in groups if self.members <= set(g)]
+            if not own and any(self.members & set(g) for g in groups):
+                raise ValueError(f'parameter cable_layout={text!r}: it splits the nodes of '
+                                 f'this process ({", ".join(sorted(self.members))}) across '
+                                 'groups')
+            self._plan = (tuple(tuple(g) for g in groups), tuple(own[0]) if own else ())
+        return self._plan
+
+    def cabled(self, node, key: str) -> bool:
+        """Return True when this group sends wire ``key`` to the other groups on its cable."""
+        plan = self.cable_plan(node)
+        return bool(plan) and key in cable_wires(*plan)
+
+    def outside_layout(self, node, consumers) -> bool:
+        """Return True when a block of ``consumers`` is in no group of the layout (or none)."""
+        plan = self.cable_plan(node)
+        if not plan:
+            return any(c not in self.members for c in consumers)
+        held = {b for g in plan[0] for b in g}
+        return any(c not in held for c in consumers)
+
+    def cable_in(self, node, inp):
+        """
+        Feed cross-process input ``inp`` from its producer group's cable; None: not on one.
+
+        One :class:`ceva_ros.ros.cable.CableIn` (one DDS subscription) per cable and process.
+        """
+        plan = self.cable_plan(node)
+        producer = cable_of(plan[0], inp.topic.key) if plan and plan[1] else None
+        if producer is None or producer == plan[1]:
+            return None
+        from ceva_ros.ros.cable import CableIn
+        cable = self.cables_in.get(cable_name(producer))
+        if cable is None:
+            cable = CableIn(self, node, producer, cable_wires(plan[0], producer))
+            self.cables_in[cable_name(producer)] = cable
+        cable.add(inp)
+        return cable
+
+    def _make_cable_out(self) -> None:
+        """Build this group's cable from its members' outputs (at start)."""
+        plan = self.cable_plan(self.host)
+        keys = cable_wires(*plan) if plan else ()
+        if not keys:
+            return
+        from ceva_ros.ros.cable import CableOut
+        outs = {}
+        for node in self.nodes:
+            for key, out in node.outputs.items():
+                if key in keys:
+                    outs[key] = out
+        missing = [k for k in keys if k not in outs]
+        if missing:
+            raise ValueError(f'parameter cable_layout: this process publishes no '
+                             f'{", ".join(missing)} for its cable')
+        self.cable_out = CableOut(self.host, plan[1], keys, [outs[k] for k in keys])
+
+    def dds_subscribe(self, node, topic, resolved: str, raw: bool, handler,
+                      record: bool = True):
         """
         Subscribe ``handler`` to a topic of another process: one subscription per topic.
 
         The first input of the topic creates it (on its node, with the topic's QoS); the others
-        of the process share it, each handler getting every message.
+        of the process share it, each handler getting every message. ``record``: the sample
+        log keeps the raw messages taken (a cable's are not: its producer records its wires).
         """
         entry = self.subscriptions.get(resolved)
         if entry is None:
             handlers: list = []
             # [subscription, handlers, wire key, the sample log's list of its raw messages]
-            entry = [None, handlers, topic.key if raw else None, None]
+            entry = [None, handlers, topic.key if raw and record else None, None]
 
             def deliver(msg, handlers=handlers, entry=entry):
                 # every input of the process gets the message before anything runs on it
@@ -94,7 +181,7 @@ class ProcessGroup:
             entry[0] = node.create_subscription(topic.msg_type, topic.name, deliver,
                                                 node.mode.sub_qos(topic), raw=raw)
             self.subscriptions[resolved] = entry
-            if self.sample_log is not None and raw:
+            if self.sample_log is not None and entry[2] is not None:
                 entry[3] = self.sample_log.taken(topic.key).append
         entry[1].append(handler)
         return entry[0]
@@ -196,6 +283,7 @@ class ProcessGroup:
             self._make_pace()
         self.dds_inputs = [i for n in self.nodes for i in n.inputs.values() if not i.local]
         self.dds_inputs += self.pace
+        self._make_cable_out()
         where = host.params['sample_log_dir']
         if where and self.sample_log is None:
             import os
@@ -297,6 +385,8 @@ class ProcessGroup:
         """Sample ``k``: every member's tick, then the in-process deliveries of the sample."""
         for node in self.nodes:
             node.tick(k, steady_ns)
+        if self.cable_out is not None:
+            self.cable_out.send(k)
         self.bus.deliver()
         if self.links:
             self._deliver_links(k)

@@ -100,6 +100,7 @@ class Input:
         self._arrived: list = []
         self._flagged: set = set()
         self.subscription = None
+        self.cable = None
         self.fault = f'{key}_lost'
         #: a second writer was seen: the input is held lost up to this sample (None: one)
         self.mixed_until: Optional[int] = None
@@ -119,11 +120,17 @@ class Input:
         self._canonical = CANONICAL.get(key) is parse
         if self.local:
             node.group.bus.subscribe(self.resolved, self._on_bus)
-        else:  # one DDS subscription per topic and process, shared by its inputs: raw CDR
-            # bytes when the topic has a codec, else message objects
-            raw = self.codec is not None
-            self.subscription = node.group.dds_subscribe(
-                node, self.topic, self.resolved, raw, self._on_raw if raw else self._on_msg)
+        else:
+            #: the producer group's cable this input is fed from (None: the wire's own topic)
+            self.cable = node.group.cable_in(node, self) if self.codec is not None else None
+            if self.cable is not None:
+                self.resolved = self.cable.resolved
+                self.subscription = self.cable.subscription
+            else:  # one DDS subscription per topic and process, shared by its inputs: raw
+                # CDR bytes when the topic has a codec, else message objects
+                raw = self.codec is not None
+                self.subscription = node.group.dds_subscribe(
+                    node, self.topic, self.resolved, raw, self._on_raw if raw else self._on_msg)
 
     @property
     def refused_total(self) -> int:
@@ -213,6 +220,10 @@ class Input:
             self.refuse(f'unusable ({type(exc).__name__})')
             return
         self._arrive(ns, msg, None)
+
+    def arrive(self, ns: int, payload) -> None:
+        """Take the wire's message stamped ``ns`` as its bus payload (from a cable)."""
+        self._arrive(ns, payload, None)
 
     def _arrive(self, ns: int, msg, decode) -> None:
         node = self.node
@@ -387,7 +398,8 @@ class Input:
             late=self.late, held_age_max=self.held_age_max,
             latency_p99_run_ms=self.latency_hist.percentile_ms(0.99), latency_window_ns=lat,
             fresh=self._mode.freshness(self, now_steady_ns),
-            stale_events=self.stale_events)
+            stale_events=self.stale_events,
+            via=self.cable.topic.name if self.cable is not None else '')
 
     def fresh(self, now_steady_ns: int) -> bool:
         """
@@ -444,8 +456,11 @@ class JointOutput:
         # is what a consumer that matches late (discovery) starts from.
         self._matched = self.publisher.handle.get_subscription_count
         wire = topology_wire(key)
-        self._always = bool(node.lockstep and wire is not None and any(
-            c not in node.group.members for c in wire.consumers))
+        #: the group sends this wire on its cable too (:mod:`ceva_ros.ros.cable`)
+        self.cabled = False
+        self._always = bool(node.lockstep and wire is not None and (
+            node.group.outside_layout(node, wire.consumers) if node.group.cabled(node, key)
+            else any(c not in node.group.members for c in wire.consumers)))
         if self._always:
             self._matched = lambda: 1
         self._count = 0
@@ -490,7 +505,7 @@ class JointOutput:
         record = self.record
         if record is not None:
             record(payload)
-        if self.links:  # (the group hands them the value after the sample)
+        if self.links or self.cabled:  # (the group hands it on after the sample)
             self.sent_k = k
             self.sent_value = value
             self.sent_payload = payload
