@@ -334,6 +334,9 @@ class FloorInput:
         self.arrivals = []
         self.recording = recording  # a one-element list: record arrivals when true
         self.on_arrival = None
+        self.sub = None
+        if qos is None:  # (fed from a cable: no subscription of its own)
+            return
         self.sub = node.create_subscription(JointState, topic or topic_name(key), self.on_msg,
                                             qos, raw=True)
         self._take = self.sub.handle.take_message
@@ -352,6 +355,8 @@ class FloorInput:
 
     def poll(self):
         """Take every message waiting, without the executor (as the runtime's ``poll``)."""
+        if self.sub is None:
+            return
         take, args = self._take, self._args
         while True:
             got = take(*args)
@@ -371,24 +376,6 @@ class FloorCable(FloorInput):
         """Take one cable message: an arrival of each of its inputs."""
         for inp in self.fed:
             inp.on_msg(data)
-
-
-class _Fed(FloorInput):
-    """A cross-process input taken from a cable (no subscription of its own)."""
-
-    def __init__(self, node, key, recording):  # pylint: disable=super-init-not-called
-        self.key = key
-        self.node_name = node.get_name()
-        self.newest = -1
-        self.late = 0
-        self.taken = 0
-        self.arrivals = []
-        self.recording = recording
-        self.on_arrival = None
-        self.sub = None
-
-    def poll(self):
-        """Nothing of its own to take (its cable polls)."""
 
 
 class FloorGroup:
@@ -444,7 +431,7 @@ class FloorGroup:
                     if name not in self.cables:
                         self.cables[name] = FloorCable(self.nodes[self.members[0]], name,
                                                        sub_qos, self.recording)
-                    inp = _Fed(self.nodes[n], key, self.recording)
+                    inp = FloorInput(self.nodes[n], key, None, self.recording)
                     self.cables[name].fed.append(inp)
                 else:
                     inp = FloorInput(self.nodes[n], key, sub_qos, self.recording)
