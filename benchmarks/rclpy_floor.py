@@ -53,6 +53,8 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(101 + os.getpid() % 100))
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from ceva_ros.core.topology import layout_text  # noqa: E402 (plain Python, no ROS)
+
 #: Payload: CDR header, sample k, send time (ns), padding to a 3-channel JointState's size.
 PAYLOAD = struct.Struct('<4xqq')
 PAYLOAD_SIZE = 160
@@ -95,11 +97,6 @@ def parse_groups(text):
     if sorted(seen) != sorted(blocks()) or any(not g for g in groups):
         raise ValueError(f'layout {text!r}: every node exactly once ({", ".join(blocks())})')
     return groups
-
-
-def layout_text(groups):
-    """Return the LIST spelling of a layout."""
-    return ':'.join(','.join(g) for g in groups)
 
 
 def process_label(nodes):

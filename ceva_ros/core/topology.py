@@ -79,13 +79,20 @@ def _all_wires() -> Tuple[Wire, ...]:
     return tuple(WIRES.values()) + tuple(ENGINE_WIRES.values())
 
 
-def parse_groups(text: str) -> Tuple[Tuple[str, ...], ...]:
+def layout_text(groups) -> str:
+    """Return the ``a,b:c,d`` spelling of a layout (groups of blocks)."""
+    return ':'.join(','.join(g) for g in groups)
+
+
+def parse_groups(text: str, presets=None) -> Tuple[Tuple[str, ...], ...]:
     """
-    ``a,b:c,d`` -> the groups of blocks of a layout (ValueError naming a bad or repeated block).
+    ``a,b:c,d`` (or a name of ``presets``) -> the groups of blocks of a layout.
 
     Blocks are those of :data:`BLOCKS` or :data:`ENGINE_BLOCKS`; a layout may leave some out
-    (blocks of other processes, a user's own node).
+    (blocks of other processes, a user's own node). ValueError names a bad or repeated block.
     """
+    if presets and text in presets:
+        return tuple(tuple(g) for g in presets[text])
     known = BLOCKS + ENGINE_BLOCKS
     groups = tuple(tuple(b.strip() for b in part.split(',') if b.strip())
                    for part in text.split(':'))

@@ -23,6 +23,7 @@ import time
 from typing import Any, Callable, Dict, Optional
 
 from ceva_ros.core.engine_sides import merge_rows, SIDES
+from ceva_ros.core.topology import layout_text
 
 #: The engine's layouts: processes, each the engine nodes it runs (module argument).
 ENGINE_LAYOUTS = {
@@ -71,8 +72,8 @@ def run_engine_graph(values: Dict[str, Any], mode: str = 'lockstep', groups: str
     if record is not None:
         run_values['sample_log_dir'] = records
     if len(ENGINE_LAYOUTS[groups]) > 1:  # (the hardware's three wires: one message a sample)
-        run_values.setdefault('cable_layout', ':'.join(
-            ','.join(sides) for _, sides in ENGINE_LAYOUTS[groups]))
+        run_values.setdefault('cable_layout', layout_text(
+            sides for _, sides in ENGINE_LAYOUTS[groups]))
     nodes = [n for _, sides in ENGINE_LAYOUTS[groups] for n in sides]
     run_yaml = procs.write_params(namespace, {n: run_values for n in nodes})
     wall0 = time.monotonic()

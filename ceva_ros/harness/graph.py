@@ -14,7 +14,8 @@ from typing import Any, Callable, Dict, List, Optional, Sequence, Union
 
 from ceva_ros.core.bench import reference_for, Scenario
 from ceva_ros.core.ecu import EcuConfig
-from ceva_ros.core.topology import cable_name, cable_of, cable_wires, parse_groups
+from ceva_ros.core.topology import (cable_name, cable_of, cable_wires, layout_text,
+                                    parse_groups)
 from ceva_ros.core.wiring import inputs_of, scenario_parameters, WIRES
 from ceva_ros.harness import report as _report
 from ceva_ros.harness.collect import make_collector, WATCHED
@@ -102,7 +103,7 @@ class Graph:
             self.layout_name = groups
         else:
             self.layout = tuple(tuple(g) for g in groups)
-            self.layout_name = ':'.join(','.join(g) for g in self.layout)
+            self.layout_name = layout_text(self.layout)
         #: a layout of one group runs in this process (its nodes on this process's executor)
         self.in_process = len(self.layout) == 1
         #: the layout the groups' cables follow (``cable_layout``; () without cables)
@@ -280,9 +281,9 @@ class Graph:
         common = dict(self.params['*'])
         common.setdefault('samples', int(n))  # params '*' samples=0: run until stopped
         if len(groups) > 1:  # (the groups' cables: one message per sample between them)
-            common.setdefault('cable_layout', ':'.join(','.join(g) for g in groups))
+            common.setdefault('cable_layout', layout_text(groups))
         text = str(common.get('cable_layout', '') or '')
-        self.cables = (PRESETS.get(text) or parse_groups(text)) if text else ()
+        self.cables = parse_groups(text, PRESETS) if text else ()
         for g in groups:
             for name in g:
                 values[name] = common | self.params.get(name, {})

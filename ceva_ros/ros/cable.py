@@ -30,6 +30,7 @@ from ceva_ros.core.topology import cable_name
 from ceva_ros.ros import topics
 from ceva_ros.ros.codec import InputRefused, JointCodec
 from ceva_ros.ros.timebase import NS_PER_S
+from ceva_ros.ros.wires import WhileSubscribed
 
 _FIELDS = ('position', 'velocity', 'effort')
 
@@ -140,22 +141,14 @@ class CableOut:
         self.resolved = node.resolve_topic_name(self.topic.name)
         self._ts_ns = node.timebase.ts_ns
         #: lockstep: on every sample (its history is what a late-matching consumer starts
-        #: from); real time: while a reader is matched (checked every 50 samples)
-        self._always = node.lockstep
-        self._matched = self.publisher.handle.get_subscription_count
-        self._count = 0
-        self._send = True
+        #: from); real time: while a reader is matched
+        self._dds = WhileSubscribed(self.publisher, always=node.lockstep)
         self.sent = 0
 
     def send(self, k: int) -> None:
         """Publish the cable of sample ``k`` (nothing when no output of it published at ``k``)."""
-        if not self._always:
-            if self._count <= 0:
-                self._send = self._matched() > 0
-                self._count = 50
-            self._count -= 1
-            if not self._send:
-                return
+        if not self._dds.now():
+            return
         data = self.layout.pack(k, self._ts_ns, [(o.sent_k, o.sent_payload)
                                                  for o in self.outputs])
         if data is not None:

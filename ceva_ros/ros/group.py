@@ -89,7 +89,7 @@ class ProcessGroup:
                 self._plan = ()
                 return self._plan
             try:
-                groups = self.presets.get(text) or parse_groups(text)
+                groups = parse_groups(text, self.presets)
             except ValueError as exc:
                 raise ValueError(f'parameter cable_layout: {exc}') from None
             own = [g for g in groups if self.members <= set(g)]
@@ -97,7 +97,7 @@ class ProcessGroup:
                 raise ValueError(f'parameter cable_layout={text!r}: it splits the nodes of '
                                  f'this process ({", ".join(sorted(self.members))}) across '
                                  'groups')
-            self._plan = (tuple(tuple(g) for g in groups), tuple(own[0]) if own else ())
+            self._plan = (groups, tuple(own[0]) if own else ())
         return self._plan
 
     def cabled(self, node, key: str) -> bool:
@@ -105,13 +105,18 @@ class ProcessGroup:
         plan = self.cable_plan(node)
         return bool(plan) and key in cable_wires(*plan)
 
-    def outside_layout(self, node, consumers) -> bool:
-        """Return True when a block of ``consumers`` is in no group of the layout (or none)."""
-        plan = self.cable_plan(node)
-        if not plan:
-            return any(c not in self.members for c in consumers)
-        held = {b for g in plan[0] for b in g}
-        return any(c not in held for c in consumers)
+    def own_topic_readers(self, node, key: str, consumers) -> bool:
+        """
+        Return True when a consumer in another process takes wire ``key`` from its own topic.
+
+        Every consumer outside this group does, unless the group sends the wire on its cable;
+        then only a block in no group of the layout (a user's node of its own) does.
+        """
+        outside = [c for c in consumers if c not in self.members]
+        if outside and self.cabled(node, key):
+            held = {b for g in self.cable_plan(node)[0] for b in g}
+            outside = [c for c in outside if c not in held]
+        return bool(outside)
 
     def cable_in(self, node, inp):
         """

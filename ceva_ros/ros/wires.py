@@ -420,6 +420,32 @@ class Input:
         return (node.ticks - self.received_tick) * node.timebase.ts_ns <= timeout
 
 
+class WhileSubscribed:
+    """
+    Whether a publisher's messages go to DDS now: while a reader is matched, or ``always``.
+
+    Checked at the first message, then every :attr:`CHECK_MESSAGES` (an observer must be
+    matched before the samples it wants: a harness or recorder is, before a run's first
+    sample; one that joins later misses at most that many). The bound pybind method is the
+    same query as ``get_subscription_count()`` at a tenth of the cost.
+    """
+
+    CHECK_MESSAGES = 50
+
+    def __init__(self, publisher, always: bool = False):
+        self._matched = (lambda: 1) if always else publisher.handle.get_subscription_count
+        self._count = 0
+        self._open = True
+
+    def now(self) -> bool:
+        """Return True when this message goes to DDS."""
+        if self._count <= 0:
+            self._open = self._matched() > 0
+            self._count = self.CHECK_MESSAGES
+        self._count -= 1
+        return self._open
+
+
 class JointOutput:
     """
     A ``sensor_msgs/JointState`` publisher of one signal of :mod:`topics`.
@@ -448,23 +474,15 @@ class JointOutput:
         self.published = 0
         #: the group's sample log's append for this wire (None: not recorded)
         self.record = None
-        # DDS only while subscribed: checked at the first publish, then every 50 (an observer
-        # must be matched before the samples it wants: a harness or recorder is, before a
-        # run's first sample; one that joins later misses at most 50). The bound pybind method
-        # is the same query as get_subscription_count() at a tenth of the cost. In lockstep a
-        # wire to a block outside the group is always published: its transient_local history
-        # is what a consumer that matches late (discovery) starts from.
-        self._matched = self.publisher.handle.get_subscription_count
         wire = topology_wire(key)
         #: the group sends this wire on its cable too (:mod:`ceva_ros.ros.cable`)
         self.cabled = False
-        self._always = bool(node.lockstep and wire is not None and (
-            node.group.outside_layout(node, wire.consumers) if node.group.cabled(node, key)
-            else any(c not in node.group.members for c in wire.consumers)))
-        if self._always:
-            self._matched = lambda: 1
-        self._count = 0
-        self._dds = True
+        # in lockstep a wire a block of another process takes from this topic is always
+        # published: its transient_local history is what a consumer that matches late
+        # (discovery) starts from
+        self._dds = WhileSubscribed(self.publisher, bool(
+            node.lockstep and wire is not None
+            and node.group.own_topic_readers(node, key, wire.consumers)))
         self._ts_ns = node.timebase.ts_ns
         self._bus_subscribers = self.bus.subscribers
         #: the in-process inputs the group feeds from this output by value after each sample
@@ -513,9 +531,5 @@ class JointOutput:
         if cbs:  # (straight into the consumers' buffers: each takes it at its tick k + 1)
             for cb in cbs:
                 cb(k, payload, value)
-        if self._count <= 0:
-            self._dds = self._matched() > 0
-            self._count = 50
-        self._count -= 1
-        if self._dds:
+        if self._dds.now():
             self.publisher.publish(self._pack(*payload))
